@@ -1,0 +1,3 @@
+from cfswarm.cli import main
+
+raise SystemExit(main())

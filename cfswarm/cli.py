@@ -1,0 +1,72 @@
+"""The ``cfswarm`` command: one thin sub-command module per job in :mod:`cfswarm.commands`.
+
+Every error a user can cause ends here as one line on stderr and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import NoReturn, Protocol
+
+from cfswarm import __version__
+from cfswarm.errors import CfswarmError, UsageError
+
+# Sub-command modules, in the order `cfswarm --help` lists them.
+COMMAND_MODULES: tuple[str, ...] = (
+    "cfswarm.commands.check",
+    "cfswarm.commands.sim",
+    "cfswarm.commands.sweep",
+    "cfswarm.commands.field",
+)
+
+
+class Command(Protocol):
+    NAME: str
+    HELP: str
+
+    def add_arguments(self, parser: argparse.ArgumentParser) -> None: ...
+
+    def run(self, args: argparse.Namespace) -> int: ...
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argparse parser whose errors are one line and a UsageError (exit status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(f"{self.prog}: {message} (see '{self.prog} --help')")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="cfswarm", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--version", action="version", version=f"cfswarm {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for module_name in COMMAND_MODULES:
+        command: Command = importlib.import_module(module_name)  # type: ignore[assignment]
+        p = sub.add_parser(command.NAME, help=command.HELP, description=command.HELP)
+        command.add_arguments(p)
+        p.set_defaults(_run=command.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        status: int = args._run(args)
+        return status
+    except CfswarmError as exc:
+        print(f"cfswarm: {exc}" if "\n" not in str(exc) else str(exc), file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("cfswarm: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 141
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

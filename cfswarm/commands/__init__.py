@@ -1,0 +1,1 @@
+"""Sub-commands of the ``cfswarm`` CLI. Each module exposes NAME, HELP, add_arguments, run."""

@@ -1,0 +1,54 @@
+"""The exceptions cfswarm raises.
+
+    CfswarmError            root: the CLI prints its message as one line, never a traceback
+    ├── ConfigError         an invalid fleet file; holds every problem found (file, line, key path)
+    ├── FieldError          a scalar field file that is missing, unreadable or malformed
+    └── UsageError          a bad command-line flag or value
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class CfswarmError(Exception):
+    """Root of every error cfswarm reports to the user. ``exit_code`` is the process status."""
+
+    exit_code: int = 1
+
+
+@dataclass(frozen=True)
+class ConfigProblem:
+    """One problem in a fleet file: where it is and what is wrong."""
+
+    file: str
+    line: int | None
+    key_path: str
+    message: str
+
+    def __str__(self) -> str:
+        where = f"{self.file}:{self.line}" if self.line is not None else self.file
+        key = f" {self.key_path}" if self.key_path else ""
+        return f"{where}{key}: {self.message}"
+
+
+class ConfigError(CfswarmError):
+    """A fleet file is invalid. ``problems`` lists every problem at once, in file order."""
+
+    exit_code = 2
+
+    def __init__(self, problems: list[ConfigProblem]) -> None:
+        self.problems = sorted(problems, key=lambda p: (p.file, p.line or 0, p.key_path))
+        super().__init__("\n".join(str(p) for p in self.problems))
+
+
+class FieldError(CfswarmError):
+    """A scalar field file cannot be used; the message names the file."""
+
+    exit_code = 2
+
+
+class UsageError(CfswarmError):
+    """A command-line flag or value is wrong."""
+
+    exit_code = 2
