@@ -6,8 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cfswarm.method.core import WallContacts
-from cfswarm.method.localview import FloatArray
+from cfswarm.spatial.edges import FloatArray, WallContacts
 
 # Inward normals of the four walls, in the order x_min, x_max, y_min, y_max.
 _WALL_NORMALS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from cfswarm.method.core import Edges, WallContacts, step
+from cfswarm.method.core import step
 from cfswarm.method.localview import LocalView, Setpoint
 from cfswarm.method.modulation import FieldScale
 from cfswarm.method.params import MethodParams
+from cfswarm.spatial.edges import Edges, WallContacts
 
 
 def _pair(v: np.ndarray) -> tuple[float, float]:

@@ -11,37 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
-from cfswarm.method.localview import FloatArray
 from cfswarm.method.modulation import FieldScale, desired_sigma, speed_factor
 from cfswarm.method.params import MethodParams
-
-IntArray = NDArray[np.intp]
-
-
-@dataclass(frozen=True)
-class Edges:
-    """Neighbour pairs as seen by their owner.
-
-    ``owner[e]`` is the agent that sees edge ``e``; ``offset_m[e]`` the displacement from the owner
-    to the neighbour (E, 2); ``distance_m[e]`` its length (E,), > 0; ``heading_rad[e]`` the
-    neighbour's shared heading (E,).
-    """
-
-    owner: IntArray
-    offset_m: FloatArray
-    distance_m: FloatArray
-    heading_rad: FloatArray
-
-
-@dataclass(frozen=True)
-class WallContacts:
-    """Walls within range: ``owner`` (W,), ``distance_m`` (W,) > 0, inward ``normal`` (W, 2)."""
-
-    owner: IntArray
-    distance_m: FloatArray
-    normal: FloatArray
+from cfswarm.spatial.edges import Edges, FloatArray, IntArray, WallContacts
 
 
 @dataclass(frozen=True)

@@ -11,9 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+from cfswarm.spatial.edges import FloatArray
 
 
 def _empty(*shape: int) -> FloatArray:

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cfswarm.method.localview import FloatArray
 from cfswarm.method.params import MethodParams, Prefer
+from cfswarm.spatial.edges import FloatArray
 
 
 @dataclass(frozen=True)

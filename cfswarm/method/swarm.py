@@ -6,24 +6,23 @@ walls within D_r) and runs the same :func:`cfswarm.method.core.step` a single dr
 
 from __future__ import annotations
 
-import numpy as np
-
 from cfswarm.arena import Arena
 from cfswarm.method.core import StepResult, step
-from cfswarm.method.localview import FloatArray
 from cfswarm.method.modulation import FieldScale
 from cfswarm.method.params import MethodParams
-from cfswarm.neighbours import edges_within
+from cfswarm.spatial.neighbours import edges_within
 
 
 def swarm_step(params: MethodParams, scale: FieldScale, arena: Arena, positions_m: FloatArray,
                heading_rad: FloatArray, sensed_values: FloatArray,
-               pairs: np.ndarray | None = None) -> StepResult:
+               edges: Edges | None = None) -> StepResult:
     """One step for all agents. ``positions_m`` (n, 2) arena frame, ``heading_rad`` (n,),
     ``sensed_values`` (n,) field values as each agent senses them (noise included).
 
-    ``pairs`` may pass in the index pairs within ``params.sensing_range_m`` if already known.
+    ``edges`` may pass in the neighbour edges within ``params.sensing_range_m`` if the caller
+    already built them (:func:`cfswarm.neighbours.edges_within`).
     """
-    edges = edges_within(positions_m, heading_rad, params.sensing_range_m, pairs)
+    if edges is None:
+        edges = edges_within(positions_m, heading_rad, params.sensing_range_m)
     walls = arena.walls_within(positions_m, params.boundary_range_m)
     return step(params, scale, sensed_values, heading_rad, edges, walls)

@@ -9,8 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from cfswarm.method.core import Edges
-from cfswarm.method.localview import FloatArray
+from cfswarm.spatial.edges import Edges, FloatArray
 
 
 def neighbour_pairs(positions_m: FloatArray, range_m: float) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""Geometry shared by method, simulator and station: edges, neighbour search."""
