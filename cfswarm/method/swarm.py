@@ -1,7 +1,7 @@
 """The method for a whole swarm at once: what the particle simulator calls every step.
 
 It builds each agent's local view in edge form (neighbours in sensing range through the KD-tree,
-walls within D_r) and runs the same :func:`cfswarm.method.core.step` a single drone's controller runs.
+walls within D_r) and runs the same :func:`cfswarm.method.core.step` a drone's controller runs.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from cfswarm.arena import Arena
 from cfswarm.method.core import StepResult, step
 from cfswarm.method.modulation import FieldScale
 from cfswarm.method.params import MethodParams
+from cfswarm.spatial.edges import Edges, FloatArray
 from cfswarm.spatial.neighbours import edges_within
 
 
@@ -20,7 +21,7 @@ def swarm_step(params: MethodParams, scale: FieldScale, arena: Arena, positions_
     ``sensed_values`` (n,) field values as each agent senses them (noise included).
 
     ``edges`` may pass in the neighbour edges within ``params.sensing_range_m`` if the caller
-    already built them (:func:`cfswarm.neighbours.edges_within`).
+    already built them (:func:`cfswarm.spatial.neighbours.edges_within`).
     """
     if edges is None:
         edges = edges_within(positions_m, heading_rad, params.sensing_range_m)
