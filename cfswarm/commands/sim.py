@@ -1,14 +1,124 @@
-"""Placeholder while this command is being written."""
+"""``cfswarm sim``: the particle simulation of the method on a fleet's arena, field and controller."""
+
+from __future__ import annotations
 
 import argparse
+import json
+import sys
+from pathlib import Path
+
+from cfswarm.config import load_fleet
+from cfswarm.errors import UsageError
+from cfswarm.field import load_field
+from cfswarm.method.params import MODULATIONS, with_alignment
+from cfswarm.sim.simulator import ParticleSim, SimSettings
 
 NAME = "sim"
-HELP = "(being written)"
+HELP = "simulate the fleet's method with point agents (fast, deterministic for a seed)"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more: {text}")
+    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    pass
+    parser.add_argument("fleet", type=Path, metavar="FLEET", help="fleet file (fleet.yaml)")
+    parser.add_argument("--agents", type=_positive_int, metavar="N",
+                        help="number of agents (default: the fleet's sim.agents)")
+    parser.add_argument("--method", choices=MODULATIONS,
+                        help="flock (no modulation), dm or sm (default: the fleet's controller)")
+    parser.add_argument("--alignment", action=argparse.BooleanOptionalAction, default=None,
+                        help="heading alignment on or off (default: the fleet's controller)")
+    parser.add_argument("--field", type=Path, metavar="PATH",
+                        help="another field file (.npy, .csv, .png) over the fleet's arena")
+    parser.add_argument("--duration", type=_positive_float, metavar="S",
+                        help="simulated seconds (default: the fleet's sim.duration_s)")
+    parser.add_argument("--seed", type=_seed, metavar="K",
+                        help="random seed: start point, headings, sensing noise")
+    parser.add_argument("--json", action="store_true",
+                        help="print exactly one JSON object with the run's metrics")
+    parser.add_argument("--plot", type=Path, metavar="PNG",
+                        help="write trajectories over the field and metrics over time")
 
 
 def run(args: argparse.Namespace) -> int:
-    return 1
+    fleet = load_fleet(args.fleet)
+    params = fleet.controller
+    if args.method is not None:
+        params = params.with_(modulation=args.method)
+    if args.alignment is not None:
+        try:
+            params = with_alignment(params, fleet.controller_preset, args.alignment)
+        except ValueError as exc:
+            raise UsageError(f"--alignment: {exc}") from None
+    field = fleet.field
+    if args.field is not None:
+        field = load_field(args.field, fleet.arena, prefer=field.prefer, noise=field.noise)
+    settings = SimSettings(
+        agents=args.agents or fleet.sim.agents,
+        duration_s=args.duration or fleet.sim.duration_s,
+        seed=fleet.sim.seed if args.seed is None else args.seed,
+        collision_distance_m=fleet.sim.collision_distance_m,
+    )
+    sim = ParticleSim(params, field, fleet.arena, settings)
+    result = sim.run()
+    summary = {**result.summary, "fleet": str(fleet.path),
+               "field": str(field.source) if field.source else None,
+               "preset": fleet.controller_preset}
+    if args.plot is not None:
+        from cfswarm.sim.plots import plot_run  # matplotlib only when asked for
+
+        plot_run(result, field, args.plot, title=_title(summary))
+    if args.json:
+        json.dump(summary, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        _print_summary(summary)
+        if args.plot is not None:
+            print(f"plot written to {args.plot}")
+    return 0
+
+
+def _title(summary: dict[str, object]) -> str:
+    align = "with alignment" if summary["alignment"] else "no alignment"
+    return f"{summary['method']} ({align}), {summary['agents']} agents, seed {summary['seed']}"
+
+
+def _print_summary(summary: dict[str, object]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"cfswarm sim: {_title(summary)}", show_header=False)
+    table.add_column("metric", style="bold")
+    table.add_column("value", justify="right")
+    for key in ("duration_s", "mean_local_value_start", "mean_local_value_end", "groups_end",
+                "min_distance", "collisions", "order_end", "wall_contacts", "steps_per_second"):
+        value = summary[key]
+        table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
+    Console().print(table)

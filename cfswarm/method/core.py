@@ -46,14 +46,22 @@ def proximal_vectors(params: MethodParams, sigma_m: FloatArray, edges: Edges) ->
     Negative magnitude is repulsion (away from m); zero at d = √2·σ_i.
     """
     n = len(sigma_m)
-    inside = edges.distance_m <= params.proximal_range_m
-    owner = edges.owner[inside]
-    d = edges.distance_m[inside]
-    s2 = sigma_m[owner] ** 2
-    d2 = d * d
-    # magnitude / d turns the offset into û · magnitude in one product
-    magnitude_over_d = -params.epsilon * (2.0 * s2 * s2 / (d2 * d2 * d2) - s2 / (d2 * d2))
-    return _sum_by_owner(owner, edges.offset_m[inside] * magnitude_over_d[:, None], n)
+    owner, offset, d = edges.owner, edges.offset_m, edges.distance_m
+    inside = d <= params.proximal_range_m
+    if not inside.all():  # skipped when the view holds only proximal neighbours (the usual case)
+        owner, offset, d = owner[inside], offset[inside], d[inside]
+    s2 = sigma_m[owner]
+    s2 *= s2
+    inv_d2 = d * d
+    np.reciprocal(inv_d2, out=inv_d2)
+    # −ε(2σ⁴/d⁵ − σ²/d³)/d = −ε σ² d⁻⁴ (2σ² d⁻² − 1); dividing by d turns the offset into û
+    magnitude_over_d = 2.0 * s2 * inv_d2
+    magnitude_over_d -= 1.0
+    magnitude_over_d *= s2
+    magnitude_over_d *= inv_d2
+    magnitude_over_d *= inv_d2
+    magnitude_over_d *= -params.epsilon
+    return _sum_by_owner(owner, offset * magnitude_over_d[:, None], n)
 
 
 def alignment_vectors(params: MethodParams, heading_rad: FloatArray, edges: Edges) -> FloatArray:

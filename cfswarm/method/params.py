@@ -128,3 +128,24 @@ def preset(name: str, *, modulation: Modulation | None = None,
     if modulation is not None:
         params = params.with_(modulation=modulation)
     return params.with_(**overrides) if overrides else params
+
+
+def with_alignment(params: MethodParams, preset_name: str, alignment: bool) -> MethodParams:
+    """``params`` (resolved from ``preset_name`` plus overrides) with alignment switched on or off.
+
+    The real presets swap for their counterpart (their motion gains were tuned for that case);
+    every value the user had overridden against ``preset_name`` is kept, except β, which the
+    switch decides. Raises ``ValueError`` when alignment is asked of a preset with no β.
+    """
+    if params.alignment == alignment:
+        return params
+    source = PRESETS[preset_name]
+    overrides = {name: getattr(params, name) for name in PARAM_NAMES
+                 if name != "beta" and getattr(params, name) != getattr(source, name)}
+    target_name = ALIGNMENT_COUNTERPART.get((preset_name, alignment), preset_name)
+    target = PRESETS[target_name]
+    if not alignment:
+        target = target.with_(beta=0.0)
+    elif target.beta <= 0.0:
+        raise ValueError(f"preset {preset_name!r} has no alignment gain β; set controller.beta")
+    return target.with_(**overrides)

@@ -27,13 +27,20 @@ def edges_within(positions_m: FloatArray, heading_rad: FloatArray, range_m: floa
     Coincident agents (distance 0) are left out: no bearing can be sensed between them.
     """
     p = np.asarray(positions_m, dtype=np.float64)
+    h = np.asarray(heading_rad, dtype=np.float64)
     if pairs is None:
         pairs = neighbour_pairs(p, range_m)
-    i, j = pairs[:, 0], pairs[:, 1]
-    delta = p[j] - p[i]
-    d = np.hypot(delta[:, 0], delta[:, 1])
-    keep = d > 0.0
-    i, j, delta, d = i[keep], j[keep], delta[keep], d[keep]
-    return Edges(owner=np.concatenate((i, j)), offset_m=np.concatenate((delta, -delta)),
-                 distance_m=np.concatenate((d, d)),
-                 heading_rad=np.concatenate((heading_rad[j], heading_rad[i])))
+    # Column-wise work on contiguous 1-D arrays: this is the simulator's hottest path.
+    i, j = np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1])
+    x, y = np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1])
+    dx, dy = x[j] - x[i], y[j] - y[i]
+    d = np.sqrt(dx * dx + dy * dy)
+    if not np.all(d > 0.0):
+        keep = d > 0.0
+        i, j, dx, dy, d = i[keep], j[keep], dx[keep], dy[keep], d[keep]
+    count = len(d)
+    offset = np.empty((2 * count, 2))
+    offset[:count, 0], offset[:count, 1] = dx, dy
+    np.negative(offset[:count], out=offset[count:])
+    return Edges(owner=np.concatenate((i, j)), offset_m=offset,
+                 distance_m=np.concatenate((d, d)), heading_rad=np.concatenate((h[j], h[i])))

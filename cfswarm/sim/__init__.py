@@ -1,0 +1,1 @@
+"""The particle simulator of the method, and sweeps over it."""
