@@ -1,4 +1,4 @@
-"""``cfswarm sim``: the particle simulation of the method on a fleet's arena, field and controller."""
+"""``cfswarm sim``: particle simulation of the method on a fleet's arena, field and controller."""
 
 from __future__ import annotations
 

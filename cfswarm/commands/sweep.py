@@ -110,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
 def _values_by_group(runs: list[SweepRun]) -> dict[tuple[str, int], list[float]]:
     values: dict[tuple[str, int], list[float]] = defaultdict(list)
     for r in runs:
-        values[(r.row["variant"], int(r.row["agents"]))].append(float(r.row["mean_local_value_end"]))
+        key = (r.row["variant"], int(r.row["agents"]))
+        values[key].append(float(r.row["mean_local_value_end"]))
     return values
 
 

@@ -9,12 +9,12 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: no display on a ground station's ssh session or in CI
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
 
-from cfswarm.field import ScalarField  # noqa: E402
-from cfswarm.sim.simulator import SimResult  # noqa: E402
+from cfswarm.field import ScalarField
+from cfswarm.sim.simulator import SimResult
 
 
 def draw_field(ax: Axes, field: ScalarField) -> None:

@@ -1,4 +1,4 @@
-"""Where a simulated flock starts: connected, around a random point of the arena, random headings."""
+"""Where a simulated flock starts: connected, around a random point of the arena, random heading."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from cfswarm.spatial.edges import FloatArray
 
 def hex_cluster(count: int, spacing_m: float) -> FloatArray:
     """``count`` points of a hexagonal lattice nearest its origin (a rough disc), (count, 2)."""
-    rings = int(math.ceil(math.sqrt(count / 3.0))) + 2
+    rings = math.ceil(math.sqrt(count / 3.0)) + 2
     i, j = np.meshgrid(np.arange(-rings, rings + 1), np.arange(-rings, rings + 1))
     points = np.column_stack(((i + 0.5 * j).ravel(), (j * math.sqrt(3.0) / 2.0).ravel()))
     order = np.lexsort((points[:, 1], points[:, 0], np.hypot(points[:, 0], points[:, 1])))

@@ -21,17 +21,17 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # "on one core": no hidden BLAS threads
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-import cfswarm.sim.simulator as simulator  # noqa: E402
-from cfswarm.arena import Arena  # noqa: E402
-from cfswarm.field import ScalarField  # noqa: E402
-from cfswarm.field.grid import grid_shape  # noqa: E402
-from cfswarm.field.make import linear  # noqa: E402
-from cfswarm.method import preset  # noqa: E402
-from cfswarm.sim.simulator import ParticleSim, SimSettings  # noqa: E402
-from cfswarm.spatial.edges import Edges, FloatArray  # noqa: E402
-from cfswarm.spatial.neighbours import edges_within  # noqa: E402
+import cfswarm.sim.simulator as simulator
+from cfswarm.arena import Arena
+from cfswarm.field import ScalarField
+from cfswarm.field.grid import grid_shape
+from cfswarm.field.make import linear
+from cfswarm.method import preset
+from cfswarm.sim.simulator import ParticleSim, SimSettings
+from cfswarm.spatial.edges import Edges, FloatArray
+from cfswarm.spatial.neighbours import edges_within
 
 SIZES = (10, 50, 100, 1000, 10000)
 GOALS_STEPS_PER_S = {50: 2000.0, 10000: 20.0}
@@ -89,8 +89,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else args.repeats
     sizes = [n for n in SIZES if not args.quick or n <= 1000]
-    print(f"cfswarm particle simulator, {repeats} repeat(s), median; python {sys.version.split()[0]}"
-          f", numpy {np.__version__}")
+    print(f"cfswarm particle simulator, {repeats} repeat(s), median; "
+          f"python {sys.version.split()[0]}, numpy {np.__version__}")
     print(f"{'agents':>7} {'steps/s':>10} {'agent-steps/s':>14} {'edges/agent':>12} "
           f"{'all-pairs steps/s':>18} {'KD-tree / all-pairs':>20}  goal")
     failed = False
