@@ -36,11 +36,12 @@ class _Parser(argparse.ArgumentParser):
     """An argparse parser whose errors are one line and a UsageError (exit status 2)."""
 
     def error(self, message: str) -> NoReturn:
-        raise UsageError(f"{self.prog}: {message} (see '{self.prog} --help')")
+        raise UsageError(f"{message} (see '{self.prog} --help')", prog=self.prog)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="cfswarm", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser = _Parser(prog="cfswarm", description="Crazyflie swarm ground station for "
+                     "Karagüzel's collective foraging method.")
     parser.add_argument("--version", action="version", version=f"cfswarm {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
@@ -58,8 +59,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         status: int = args._run(args)
         return status
+    except UsageError as exc:
+        print(f"{exc.prog}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
     except CfswarmError as exc:
-        print(f"cfswarm: {exc}" if "\n" not in str(exc) else str(exc), file=sys.stderr)
+        # a ConfigError lists one problem per line, each already naming its file and line
+        print(str(exc) if "\n" in str(exc) else f"cfswarm: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         print("cfswarm: interrupted", file=sys.stderr)

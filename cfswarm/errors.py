@@ -49,6 +49,10 @@ class FieldError(CfswarmError):
 
 
 class UsageError(CfswarmError):
-    """A command-line flag or value is wrong."""
+    """A command-line flag or value is wrong; ``prog`` names the (sub-)command it belongs to."""
 
     exit_code = 2
+
+    def __init__(self, message: str, prog: str = "cfswarm") -> None:
+        self.prog = prog
+        super().__init__(message)

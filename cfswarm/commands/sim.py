@@ -10,7 +10,7 @@ from pathlib import Path
 from cfswarm.config import load_fleet
 from cfswarm.errors import UsageError
 from cfswarm.field import load_field
-from cfswarm.method.params import MODULATIONS, with_alignment
+from cfswarm.method.params import MODULATIONS, alignment_preset_name, with_alignment
 from cfswarm.sim.simulator import ParticleSim, SimSettings
 
 NAME = "sim"
@@ -69,14 +69,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     fleet = load_fleet(args.fleet)
-    params = fleet.controller
+    params, preset_name = fleet.controller, fleet.controller_preset
     if args.method is not None:
         params = params.with_(modulation=args.method)
     if args.alignment is not None:
         try:
-            params = with_alignment(params, fleet.controller_preset, args.alignment)
+            params = with_alignment(params, preset_name, args.alignment)
         except ValueError as exc:
-            raise UsageError(f"--alignment: {exc}") from None
+            raise UsageError(f"--alignment: {exc}", prog="cfswarm sim") from None
+        preset_name = alignment_preset_name(preset_name, args.alignment)
     field = fleet.field
     if args.field is not None:
         field = load_field(args.field, fleet.arena, prefer=field.prefer, noise=field.noise)
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     result = sim.run()
     summary = {**result.summary, "fleet": str(fleet.path),
                "field": str(field.source) if field.source else None,
-               "preset": fleet.controller_preset}
+               "preset": preset_name}
     if args.plot is not None:
         from cfswarm.sim.plots import plot_run  # matplotlib only when asked for
 

@@ -51,7 +51,7 @@ def _list_arg(flag: str, text: str, parse: object) -> list:  # type: ignore[type
     try:
         return parse(text)  # type: ignore[operator,no-any-return]
     except ValueError as exc:
-        raise UsageError(f"{flag}: {exc}") from None
+        raise UsageError(f"{flag}: {exc}", prog="cfswarm sweep") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     variants = _list_arg("--methods", args.methods, parse_variants)
     sizes = _list_arg("--agents", args.agents, parse_int_list)
     if 0 in sizes:
-        raise UsageError("--agents: swarm sizes must be positive")
+        raise UsageError("--agents: swarm sizes must be positive", prog="cfswarm sweep")
     seeds = _list_arg("--seeds", args.seeds, parse_int_list)
     fields: list[tuple[str, ScalarField]] = []
     if args.fields is None:
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
                             fields, fleet.arena, args.duration or fleet.sim.duration_s,
                             fleet.sim.collision_distance_m)
     except ValueError as exc:
-        raise UsageError(f"--methods: {exc}") from None
+        raise UsageError(f"--methods: {exc}", prog="cfswarm sweep") from None
 
     from rich.console import Console
     from rich.progress import Progress

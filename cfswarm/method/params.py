@@ -130,6 +130,11 @@ def preset(name: str, *, modulation: Modulation | None = None,
     return params.with_(**overrides) if overrides else params
 
 
+def alignment_preset_name(preset_name: str, alignment: bool) -> str:
+    """The preset a switch of alignment to ``alignment`` lands on (itself if it has no twin)."""
+    return ALIGNMENT_COUNTERPART.get((preset_name, alignment), preset_name)
+
+
 def with_alignment(params: MethodParams, preset_name: str, alignment: bool) -> MethodParams:
     """``params`` (resolved from ``preset_name`` plus overrides) with alignment switched on or off.
 
@@ -142,8 +147,7 @@ def with_alignment(params: MethodParams, preset_name: str, alignment: bool) -> M
     source = PRESETS[preset_name]
     overrides = {name: getattr(params, name) for name in PARAM_NAMES
                  if name != "beta" and getattr(params, name) != getattr(source, name)}
-    target_name = ALIGNMENT_COUNTERPART.get((preset_name, alignment), preset_name)
-    target = PRESETS[target_name]
+    target = PRESETS[alignment_preset_name(preset_name, alignment)]
     if not alignment:
         target = target.with_(beta=0.0)
     elif target.beta <= 0.0:

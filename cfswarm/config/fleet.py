@@ -1,0 +1,163 @@
+"""The resolved fleet: frozen, typed, merged once. Every other module takes these, never a dict.
+
+Frames: the arena frame (x, y in metres, z up, origin where the mocap origin maps to). Lengths in
+metres, times in seconds, rates in Hz, voltages in volts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from cfswarm.arena import Arena
+from cfswarm.method.params import MethodParams
+from cfswarm.radio.uri import LinkUri, RadioUri
+
+if TYPE_CHECKING:
+    from cfswarm.field import ScalarField
+
+MocapType = Literal["qualisys", "vicon", "optitrack", "vrpn", "mock", "replay"]
+ExtposMode = Literal["auto", "unicast", "broadcast"]
+
+
+@dataclass(frozen=True)
+class BatteryThresholds:
+    """Battery voltages (V, as the firmware logs ``pm.vbat``): warn, then land at critical."""
+
+    warning_v: float
+    critical_v: float
+
+
+@dataclass(frozen=True)
+class DroneConfig:
+    """One drone, with the fleet defaults already merged in."""
+
+    name: str
+    uri: str
+    """The link URI as written in the file (what cflib opens)."""
+    link: LinkUri
+    """The parsed URI."""
+    rigid_body: str
+    """The mocap rigid-body name that tracks this drone."""
+    altitude_m: float
+    """Flight altitude held during the flight, arena frame."""
+    controller: MethodParams
+    controller_preset: str
+    battery: BatteryThresholds
+    start_m: tuple[float, float] | None
+    """Optional start position (x, y) for mock and simulated flights, arena frame."""
+
+    @property
+    def radio(self) -> RadioUri | None:
+        """The Crazyradio URI, or None for a non-radio link (udp://)."""
+        return self.link if isinstance(self.link, RadioUri) else None
+
+
+@dataclass(frozen=True)
+class FieldSettings:
+    """How the field file is read (``field:`` in fleet.yaml). ``path`` is absolute."""
+
+    path: Path
+    prefer: Literal["low", "high"]
+    noise: float
+    """Half-width of the uniform sensing noise, in field units."""
+    value_range: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
+class RadioConfig:
+    """Radio traffic per drone."""
+
+    extpos_rate_hz: float
+    """Rate of external-position updates sent to each drone."""
+    telemetry_rate_hz: float
+    """Rate of telemetry log packets from each drone."""
+    extpos_mode: ExtposMode
+    """``auto`` lets the radio plan choose unicast or packed broadcast per dongle."""
+
+
+@dataclass(frozen=True)
+class MocapOrigin:
+    """Where the arena frame sits in the mocap frame: arena = rotate(yaw) · (mocap − offset)."""
+
+    offset_m: tuple[float, float, float]
+    yaw_deg: float
+
+
+@dataclass(frozen=True)
+class MocapConfig:
+    type: MocapType
+    host: str | None
+    port: int | None
+    options: Mapping[str, Any]
+    """Passed unchanged to the mocap client library (read-only)."""
+    origin: MocapOrigin
+
+
+@dataclass(frozen=True)
+class Geofence:
+    """Hard limits, arena frame: leaving them lands the drone."""
+
+    x_m: tuple[float, float]
+    y_m: tuple[float, float]
+    z_max_m: float
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    geofence: Geofence
+    min_separation_m: float
+    """Two drones closer than this (horizontal distance) is a safety event."""
+    mocap_timeout_s: float
+    """A drone not seen by mocap for this long is a safety event."""
+    link_timeout_s: float
+    """A radio link silent for this long is a safety event."""
+    battery: BatteryThresholds
+    """The fleet default; each DroneConfig carries its own (possibly overridden) thresholds."""
+
+
+@dataclass(frozen=True)
+class RecordingConfig:
+    folder: Path
+    """Absolute folder for MCAP recordings."""
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    agents: int
+    duration_s: float
+    collision_distance_m: float
+    seed: int
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """A validated fleet file."""
+
+    path: Path
+    """Absolute path of the fleet file; relative paths inside it are resolved against its folder."""
+    source_text: str
+    """The file exactly as read (the recorder stores it)."""
+    name: str
+    fileversion: int
+    arena: Arena
+    field: ScalarField
+    field_settings: FieldSettings
+    controller: MethodParams
+    """The fleet default controller (``defaults.controller``); drones may differ."""
+    controller_preset: str
+    drones: tuple[DroneConfig, ...]
+    radio: RadioConfig
+    mocap: MocapConfig
+    safety: SafetyConfig
+    recording: RecordingConfig
+    sim: SimConfig
+
+    def drone(self, name: str) -> DroneConfig:
+        """The drone called ``name``; KeyError if there is none."""
+        for drone in self.drones:
+            if drone.name == name:
+                return drone
+        raise KeyError(name)

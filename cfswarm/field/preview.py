@@ -1,0 +1,69 @@
+"""Preview pictures of a field: the arena extent in metres, a colour bar and contour lines.
+
+Previews use a colour map on purpose: the loader refuses colour PNGs (and anything carrying the
+preview mark), so a preview cannot be loaded by mistake in place of its field.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from cfswarm.errors import FieldError
+from cfswarm.field.io import PREVIEW_MARK
+from cfswarm.field.scalar import ScalarField
+
+Segment = tuple[tuple[float, float], tuple[float, float]]
+
+
+def write_preview(path: str | os.PathLike[str], field: ScalarField, *, title: str | None = None,
+                  segments_m: Sequence[Segment] = (), points_m: Sequence[tuple[float, float]] = (),
+                  dpi: int = 100) -> Path:
+    """Draw ``field`` into the PNG ``path`` (arena frame, metres; y up) and return the path.
+
+    ``segments_m`` (walls) are drawn as white lines and ``points_m`` (sources) as white crosses.
+    Raises ``FieldError`` if the file cannot be written.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    file = Path(path)
+    arena = field.arena
+    extent = (arena.x_min, arena.x_max, arena.y_min, arena.y_max)
+    width_in = 7.0
+    height_in = max(2.5, min(8.0, width_in * arena.depth_m / arena.width_m * 0.85 + 0.9))
+    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    image = ax.imshow(field.values, origin="lower", extent=extent, cmap="viridis",
+                      vmin=field.value_min, vmax=field.value_max, interpolation="nearest",
+                      aspect="equal")
+    ny, nx = field.shape
+    if ny > 1 and nx > 1:
+        dx, dy = field.cell_size_m
+        x = arena.x_min + (np.arange(nx) + 0.5) * dx
+        y = arena.y_min + (np.arange(ny) + 0.5) * dy
+        levels = np.linspace(field.value_min, field.value_max, 11)[1:-1]
+        ax.contour(x, y, field.values, levels=levels, colors="white", linewidths=0.5,
+                   alpha=0.6)
+    for (x0, y0), (x1, y1) in segments_m:
+        ax.plot([x0, x1], [y0, y1], color="white", linewidth=2.0)
+    for px, py in points_m:
+        ax.plot([px], [py], marker="x", color="white", markersize=8, markeredgewidth=2)
+    ax.set_xlim(arena.x_min, arena.x_max)
+    ax.set_ylim(arena.y_min, arena.y_max)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    desired = "low" if field.prefer == "low" else "high"
+    ax.set_title(title or (field.source.name if field.source else "field"), fontsize=10)
+    bar = fig.colorbar(image, ax=ax, shrink=0.9)
+    bar.set_label(f"field value (prefer {desired})")
+    try:
+        fig.savefig(file, dpi=dpi, format="png",
+                    metadata={"Software": None, "Description": PREVIEW_MARK})
+    except OSError as exc:
+        raise FieldError(f"{file}: cannot write ({exc.strerror or exc})") from exc
+    return file

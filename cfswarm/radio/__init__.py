@@ -1,0 +1,18 @@
+"""Crazyradio side of cfswarm: link URIs and the radio plan (which dongle carries what)."""
+
+from cfswarm.radio.plan import DonglePlan, RadioPlan, Traffic, budget_pps, plan_radios
+from cfswarm.radio.uri import DATARATES, LinkUri, RadioUri, UdpUri, UriError, parse_uri
+
+__all__ = [
+    "DATARATES",
+    "DonglePlan",
+    "LinkUri",
+    "RadioPlan",
+    "RadioUri",
+    "Traffic",
+    "UdpUri",
+    "UriError",
+    "budget_pps",
+    "parse_uri",
+    "plan_radios",
+]
