@@ -56,7 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the console script; returns the exit status."""
     try:
-        args = build_parser().parse_args(argv)
+        args, extra = build_parser().parse_known_args(argv)
+        if extra:  # name the sub-command whose flags these are not
+            prog = f"cfswarm {args.command}"
+            raise UsageError(f"unrecognized arguments: {' '.join(extra)} (see '{prog} --help')",
+                             prog=prog)
         status: int = args._run(args)
         return status
     except UsageError as exc:

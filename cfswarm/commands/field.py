@@ -79,8 +79,8 @@ def run(args: argparse.Namespace) -> int:
 def _run_make(args: argparse.Namespace) -> int:
     out: Path = args.out
     if out.suffix.lower() not in (".npy", ".csv"):
-        raise UsageError(f"OUT must end in .npy or .csv, not {out.name!r} "
-                         "(the preview is written next to it as .png)")
+        raise UsageError(f"OUT must end in .npy or .csv, not {out.name!r} (the preview is "
+                         "written next to it as .png)", prog=f"cfswarm field make {args.kind}")
     arena = _arena_of(args)
     options = {key: getattr(args, key, None) for key in _OPTION_KEYS[args.kind]}
     if args.kind == "heat" and args.no_walls:
@@ -89,7 +89,7 @@ def _run_make(args: argparse.Namespace) -> int:
         chosen = maker.resolve_options(args.kind, arena, seed=args.seed, **options)
         values = maker.make(args.kind, arena, args.cell, invert=args.invert, **chosen)
     except ValueError as exc:
-        raise UsageError(f"field make {args.kind}: {exc}") from exc
+        raise UsageError(str(exc), prog=f"cfswarm field make {args.kind}") from exc
     prefer = "high" if args.invert else "low"
     field = ScalarField.from_array(values, arena, prefer=prefer, source=out)
     save_field(out, field)

@@ -217,11 +217,10 @@ def default_options(kind: str, arena: Arena, rng: np.random.Generator | None = N
     if kind == "source":
         return {"centre_m": spot(0.75, 0.7), "radius_m": 0.3}
     if kind == "two-sources":
-        global_m = spot(0.8, 0.3)
-        local_m = spot(0.2, 0.7)
-        while rng is not None and math.dist(global_m, local_m) < 0.4 * math.hypot(
-                arena.width_m, arena.depth_m):
-            local_m = spot(0.0, 0.0)
+        global_m, local_m = spot(0.8, 0.3), spot(0.2, 0.7)
+        apart_m = 0.4 * math.hypot(arena.width_m, arena.depth_m)
+        while rng is not None and math.dist(global_m, local_m) < apart_m:
+            global_m, local_m = spot(0.8, 0.3), spot(0.2, 0.7)  # redraw both (ends: p ≈ 0.3)
         depth = 110.0
         if rng is not None:
             # Keep the local well a local minimum: the common slope is at least 255 / reach,

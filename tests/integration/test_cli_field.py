@@ -27,7 +27,7 @@ def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
 def assert_one_line_error(status: int, err: str, *needles: str) -> None:
     assert status != 0
     assert "Traceback" not in err
-    assert err.count("\n") == 1 and err.startswith("cfswarm: "), err
+    assert err.count("\n") == 1 and err.startswith("cfswarm"), err
     for needle in needles:
         assert needle in err, err
 
@@ -108,9 +108,9 @@ def test_info_describes_a_shipped_map(capsys: pytest.CaptureFixture[str]) -> Non
 
 
 @pytest.mark.parametrize(("argv", "needles"), [
-    (["make", "heat", "OUT.png"], ["OUT must end in .npy or .csv"]),
+    (["make", "heat", "OUT.png"], ["cfswarm field make heat: ", "OUT must end in .npy or .csv"]),
     (["make", "source", "o.npy", "--centre", "1,x"], ["--centre", "X,Y"]),
-    (["make", "source", "o.npy", "--centre", "9,0"], ["outside the arena"]),
+    (["make", "source", "o.npy", "--centre", "9,0"], ["field make source: ", "outside the arena"]),
     (["make", "linear", "o.npy", "--radius", "1"], ["unrecognized arguments: --radius"]),
     (["make", "heat", "o.npy", "--arena", "1,0,0,1"], ["--arena", "is empty"]),
     (["make", "heat", "o.npy", "--cold-edges", "top"], ["unknown edge 'top'"]),
