@@ -24,7 +24,7 @@ field:
   # value_range: [0, 255]   # normalise by this range instead of the data's min and max
 
 # Where poses come from. type: qualisys | vicon | optitrack | vrpn | mock | replay.
-# `cfswarm fly fleet.yaml --mock` replaces this with the simulated mocap.
+# (The coming mock flight, `cfswarm fly fleet.yaml --mock`, will replace it with simulated mocap.)
 mocap:
   type: qualisys
   host: 192.168.1.20    # the mocap server; needed by qualisys, vicon, optitrack and vrpn
