@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from cfswarm.arena import Arena
+from cfswarm.commands._args import non_negative_float, positive_float
 from cfswarm.errors import ConfigError, UsageError
 from cfswarm.field import ScalarField, load_field, save_field, write_preview
 from cfswarm.field import make as maker
@@ -48,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         p.add_argument("out", metavar="OUT", type=Path,
                        help="output .npy (or .csv); the preview goes next to it as .png")
         _add_arena(p)
-        p.add_argument("--cell", type=_positive, default=maker.DEFAULT_CELL_M, metavar="M",
+        p.add_argument("--cell", type=positive_float, default=maker.DEFAULT_CELL_M, metavar="M",
                        help="largest cell size in metres (default 0.04: 163 × 100 cells)")
         p.add_argument("--seed", type=int, metavar="K",
                        help="draw the geometry not given as options at random from seed K")
@@ -111,7 +112,7 @@ def _linear_options(p: argparse.ArgumentParser) -> None:
 def _source_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--centre", dest="centre_m", type=_point, metavar="X,Y",
                    help="centre in metres (default: at 75 %% of the width, 70 %% of the depth)")
-    p.add_argument("--radius", dest="radius_m", type=_positive, metavar="M",
+    p.add_argument("--radius", dest="radius_m", type=positive_float, metavar="M",
                    help="radius of the flat, most desired disc in metres (default 0.3)")
 
 
@@ -120,9 +121,9 @@ def _two_sources_options(p: argparse.ArgumentParser) -> None:
                    help="the global optimum (value 0), metres")
     p.add_argument("--local", dest="local_m", type=_point, metavar="X,Y",
                    help="the local optimum, metres")
-    p.add_argument("--global-radius", dest="global_radius_m", type=_non_negative, metavar="M",
+    p.add_argument("--global-radius", dest="global_radius_m", type=non_negative_float, metavar="M",
                    help="flat bottom of the global well, metres (default 0.3)")
-    p.add_argument("--local-radius", dest="local_radius_m", type=_non_negative, metavar="M",
+    p.add_argument("--local-radius", dest="local_radius_m", type=non_negative_float, metavar="M",
                    help="flat bottom of the local well, metres (default 0.3)")
     p.add_argument("--local-depth", type=float, metavar="V",
                    help="value at the local optimum, 0–255 (default 110)")
@@ -140,7 +141,7 @@ def _heat_options(p: argparse.ArgumentParser) -> None:
                    action="extend", metavar="X0,Y0,X1,Y1",
                    help="insulating filled rectangles by two opposite corners, metres")
     p.add_argument("--no-walls", action="store_true", help="no walls at all")
-    p.add_argument("--wall-thickness", dest="wall_thickness_m", type=_positive, metavar="M",
+    p.add_argument("--wall-thickness", dest="wall_thickness_m", type=positive_float, metavar="M",
                    help="thickness of wall segments, metres (default 0.08)")
     p.add_argument("--cold-edges", type=_edges, metavar="EDGES",
                    help="arena edges held cold, comma-separated from x_min,x_max,y_min,y_max, "
@@ -266,20 +267,3 @@ def _edges(text: str) -> list[str]:
         raise argparse.ArgumentTypeError(f"unknown edge {wrong[0]!r}; edges are "
                                          f"{', '.join(EDGES)}, 'all' or 'none'")
     return names
-
-
-def _positive(text: str) -> float:
-    value = _non_negative(text)
-    if value == 0.0:
-        raise argparse.ArgumentTypeError("must be > 0")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, not {text!r}") from None
-    if not (np.isfinite(value) and value >= 0.0):
-        raise argparse.ArgumentTypeError(f"must be a finite number ≥ 0, not {text!r}")
-    return value

@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from cfswarm.commands._args import non_negative_int, positive_float, positive_int
 from cfswarm.config import load_fleet
 from cfswarm.errors import UsageError
 from cfswarm.field import load_field
@@ -17,39 +18,9 @@ NAME = "sim"
 HELP = "simulate the fleet's method with point agents (fast, deterministic for a seed)"
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be positive: {text}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive: {text}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more: {text}")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("fleet", type=Path, metavar="FLEET", help="fleet file (fleet.yaml)")
-    parser.add_argument("--agents", type=_positive_int, metavar="N",
+    parser.add_argument("--agents", type=positive_int, metavar="N",
                         help="number of agents (default: the fleet's sim.agents)")
     parser.add_argument("--method", choices=MODULATIONS,
                         help="flock (no modulation), dm or sm (default: the fleet's controller)")
@@ -57,9 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="heading alignment on or off (default: the fleet's controller)")
     parser.add_argument("--field", type=Path, metavar="PATH",
                         help="another field file (.npy, .csv, .png) over the fleet's arena")
-    parser.add_argument("--duration", type=_positive_float, metavar="S",
+    parser.add_argument("--duration", type=positive_float, metavar="S",
                         help="simulated seconds (default: the fleet's sim.duration_s)")
-    parser.add_argument("--seed", type=_seed, metavar="K",
+    parser.add_argument("--seed", type=non_negative_int, metavar="K",
                         help="random seed: start point, headings, sensing noise")
     parser.add_argument("--json", action="store_true",
                         help="print exactly one JSON object with the run's metrics")

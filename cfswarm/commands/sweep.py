@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import os
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
-from cfswarm.commands.sim import _positive_float, _positive_int
+from cfswarm.commands._args import positive_float, positive_int
 from cfswarm.config import load_fleet
 from cfswarm.errors import UsageError
 from cfswarm.field import ScalarField, load_field
@@ -39,17 +41,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seeds, e.g. 0-9 or 1,4,7 (default: 0-9)")
     parser.add_argument("--fields", default=None, metavar="LIST",
                         help="comma-separated field files (default: the fleet's field)")
-    parser.add_argument("--duration", type=_positive_float, metavar="S",
+    parser.add_argument("--duration", type=positive_float, metavar="S",
                         help="simulated seconds per run (default: the fleet's sim.duration_s)")
-    parser.add_argument("--jobs", type=_positive_int, default=os.cpu_count() or 1, metavar="J",
+    parser.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, metavar="J",
                         help="worker processes (default: one per core)")
     parser.add_argument("--out", type=Path, default=Path("sweep"), metavar="DIR",
                         help="output folder (default: ./sweep)")
 
 
-def _list_arg(flag: str, text: str, parse: object) -> list:  # type: ignore[type-arg]
+_T = TypeVar("_T")
+
+
+def _list_arg(flag: str, text: str, parse: Callable[[str], list[_T]]) -> list[_T]:
     try:
-        return parse(text)  # type: ignore[operator,no-any-return]
+        return parse(text)
     except ValueError as exc:
         raise UsageError(f"{flag}: {exc}", prog="cfswarm sweep") from None
 
