@@ -59,7 +59,8 @@ class Arena:
 
     def contains(self, positions_m: FloatArray) -> np.ndarray:
         """(n,) bool: inside or on the walls."""
-        return np.all(self.wall_distances(positions_m) >= 0.0, axis=1)
+        inside: np.ndarray = np.all(self.wall_distances(positions_m) >= 0.0, axis=1)
+        return inside
 
     def clip(self, positions_m: FloatArray) -> FloatArray:
         """Positions clipped into the arena (n, 2)."""

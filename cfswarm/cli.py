@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
-from typing import NoReturn, Protocol
+from typing import NoReturn, Protocol, cast
 
 from cfswarm import __version__
 from cfswarm.errors import CfswarmError, UsageError
@@ -46,7 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for module_name in COMMAND_MODULES:
-        command: Command = importlib.import_module(module_name)  # type: ignore[assignment]
+        command = cast(Command, importlib.import_module(module_name))
         p = sub.add_parser(command.NAME, help=command.HELP, description=command.HELP)
         command.add_arguments(p)
         p.set_defaults(_run=command.run)

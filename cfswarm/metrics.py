@@ -43,6 +43,7 @@ def group_labels(positions_m: FloatArray, link_range_m: float,
     if pairs is None:
         pairs = neighbour_pairs(p, link_range_m)
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    labels: np.ndarray
     _, labels = connected_components(graph, directed=False)
     return labels
 

@@ -3,7 +3,7 @@
 Regenerates the numbers and figures of docs/sm-study.md. Particle simulator only; one process,
 runs sequentially (about 1 s per 10-agent, 270 s run on one core).
 
-    python tools/sm_study.py                      # full study (~35 min)
+    python tools/sm_study.py                      # full study (~25 min on one core)
     python tools/sm_study.py --quick              # smaller grid, 3 seeds, 5 minutes or so
     python tools/sm_study.py --cache runs.csv     # reuse / extend a CSV of finished runs
 
@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import sys
 import tempfile
 from collections.abc import Iterable, Sequence
@@ -25,11 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from cfswarm.arena import Arena
-from cfswarm.field import ScalarField
+from cfswarm.field import ScalarField, load_field
 from cfswarm.field import make as field_make
 from cfswarm.method.params import preset
 from cfswarm.sim.simulator import ParticleSim, SimSettings
 
+REPO = Path(__file__).resolve().parents[1]
+SHIPPED_HEAT = REPO / "fields" / "heat.npy"
 ARENAS = {"6.5x4": Arena(-3.25, 3.25, -2.0, 2.0), "13x8": Arena(-6.5, 6.5, -4.0, 4.0)}
 FIELDS = ("well", "linear", "heat")
 DURATION_S = 270.0
@@ -54,11 +55,15 @@ def make_field(kind: str, arena_name: str) -> ScalarField:
 
     ``well``: a cone (radius 0) at (2, 1) m in the 6.5 × 4 m arena, scaled with the arena;
     ``linear``, ``heat``: the field maker's defaults for that arena (a 20° gradient; a heat
-    source behind two insulating walls).
+    source behind two insulating walls). In the 6.5 × 4 m arena ``heat`` is the shipped map
+    fields/heat.npy when it exists (it equals ``make("heat")``).
     """
     key = (kind, arena_name)
     if key not in _FIELD_CACHE:
         arena = ARENAS[arena_name]
+        if kind == "heat" and arena_name == "6.5x4" and SHIPPED_HEAT.exists():
+            _FIELD_CACHE[key] = load_field(SHIPPED_HEAT, arena, prefer="low", noise=NOISE)
+            return _FIELD_CACHE[key]
         if kind == "well":
             s = arena.width_m / 6.5
             values = field_make.make("source", arena, centre_m=(2.0 * s, 1.0 * s), radius_m=0.0)
@@ -115,7 +120,7 @@ class Runner:
         seeds = list(seeds)
         base = [float(self.run("flock", True, n, field, arena, s)["end"]) for s in seeds]
         rows = [self.run(method, align, n, field, arena, s, target, P, E) for s in seeds]
-        return np.array([float(r["end"]) / b for r, b in zip(rows, base)]), rows
+        return np.array([float(r["end"]) / b for r, b in zip(rows, base, strict=True)]), rows
 
 
 def describe(ratios: np.ndarray, rows: Sequence[dict[str, str]]) -> dict[str, float]:
@@ -138,8 +143,8 @@ def sweep(runner: Runner, seeds: Sequence[int], Ps: Sequence[float], Es: Sequenc
             for P in Ps:
                 r, rows = runner.ratios(seeds, 10, "well", "6.5x4", "sm", True, target, P, E)
                 out[(target, P, E)] = describe(r, rows)
-                print(f"sweep {target:5s} P={P:<4} E={E:<3} median {out[(target, P, E)]['median']:.3f}",
-                      flush=True)
+                med = out[(target, P, E)]["median"]
+                print(f"sweep {target:5s} P={P:<4} E={E:<3} median {med:.3f}", flush=True)
     return out
 
 
@@ -177,7 +182,7 @@ def figure_sweep(res: dict, Ps: Sequence[float], Es: Sequence[float], path: Path
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), sharey=True)
-    for ax, target in zip(axes, TARGETS):
+    for ax, target in zip(axes, TARGETS, strict=True):
         for E in Es:
             med = [res[(target, P, E)]["median"] for P in Ps]
             lo = [res[(target, P, E)]["q1"] for P in Ps]
@@ -207,7 +212,7 @@ def figure_boxes(res: dict, sizes: Sequence[int], cases: Sequence[tuple[str, str
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     fig, axes = plt.subplots(1, len(cases), figsize=(4.0 * len(cases), 3.8), sharey=True,
                              squeeze=False)
-    for ax, (arena, field) in zip(axes[0], cases):
+    for ax, (arena, field) in zip(axes[0], cases, strict=False):
         width = 0.8 / len(labels)
         for j, label in enumerate(labels):
             data = [res[(arena, field, n, label)][0] for n in sizes]
@@ -224,6 +229,9 @@ def figure_boxes(res: dict, sizes: Sequence[int], cases: Sequence[tuple[str, str
         ax.set_title(f"{field}, {arena} m", fontsize=10)
         ax.grid(alpha=0.3, axis="y")
         ax.set_yscale("log")
+        ticks = [0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0]
+        ax.set_yticks(ticks, [f"{t:g}" for t in ticks])
+        ax.minorticks_off()
     axes[0][0].set_ylabel("end value / flock-a (per seed)")
     handles = [plt.Rectangle((0, 0), 1, 1, color=colours[j % len(colours)], alpha=0.7)
                for j in range(len(labels))]

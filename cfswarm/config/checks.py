@@ -169,7 +169,7 @@ def check_altitudes(doc: YamlDocument, drones: Sequence[DroneEntry], defaults: A
     z_max = safety.geofence.z_max_m
     if not valid(z_max):
         return []
-    candidates = [(("defaults", "altitude_m"), defaults.altitude_m)]
+    candidates: list[tuple[KeyPath, Any]] = [(("defaults", "altitude_m"), defaults.altitude_m)]
     candidates += [(d.path("altitude_m"), d.get("altitude_m")) for d in drones]
     return [doc.problem(path, f"altitude {altitude} m is not below the geofence ceiling "
                               f"safety.geofence.z_max_m = {z_max} m")

@@ -70,10 +70,10 @@ def parse_fleet(text: str, path: Path | str) -> FleetConfig:
             problems.append(ConfigProblem(file, None, "", f"the file is empty; {_EXAMPLE_HINT}"))
         raise ConfigError(problems)
     if not isinstance(doc.data, dict):
-        found = "a list" if isinstance(doc.data, tuple) else f"the value {doc.data!r}"
+        shape = "a list" if isinstance(doc.data, tuple) else f"the value {doc.data!r}"
         problems.append(ConfigProblem(file, doc.line_of(()), "",
                                       "the top level must be a mapping of sections (fileversion, "
-                                      f"arena, field, mocap, drones, …), found {found}; "
+                                      f"arena, field, mocap, drones, …), found {shape}; "
                                       f"{_EXAMPLE_HINT}"))
         raise ConfigError(problems)
     fleet, found = validate_partial(FleetSection, doc.data, (), doc)

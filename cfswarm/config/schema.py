@@ -121,16 +121,17 @@ class SimSection(Section):
 # is judged the same whether it came from a preset, the defaults or a drone.
 OVERRIDE_NAMES: tuple[str, ...] = tuple(f.name for f in fields(MethodParams)
                                         if f.name != "modulation")
-_HINTS = typing.get_type_hints(MethodParams)
-_override_fields: dict[str, Any] = {name: (_HINTS[name] | None, None) for name in OVERRIDE_NAMES}
-ControllerSection: type[Section] = create_model(  # type: ignore[call-overload]
-    "ControllerSection",
-    __base__=Section,
-    preset=(NonEmpty | None, None),
-    method=(Literal["flock", "dm", "sm"] | None, None),
-    alignment=(bool | None, None),
-    **_override_fields,
-)
+_HINTS: dict[str, Any] = typing.get_type_hints(MethodParams)
+# Field definitions are (annotation, default) pairs built at run time, so they are values typed Any
+# here rather than type forms (which is all create_model's keyword overloads would accept).
+_controller_fields: dict[str, Any] = {
+    "preset": (NonEmpty | None, None),
+    "method": (Literal["flock", "dm", "sm"] | None, None),
+    "alignment": (bool | None, None),
+    **{name: (_HINTS[name] | None, None) for name in OVERRIDE_NAMES},
+}
+ControllerSection: type[Section] = create_model(
+    "ControllerSection", __base__=Section, **_controller_fields)
 CONTROLLER_KEYS: tuple[str, ...] = ("preset", "method", "alignment", *OVERRIDE_NAMES)
 
 

@@ -51,7 +51,9 @@ _LEAF_CONFIG = ConfigDict(strict=True, allow_inf_nan=False)
 @cache
 def _adapter(model: type[BaseModel], name: str) -> TypeAdapter[Any]:
     info = model.model_fields[name]
-    return TypeAdapter(Annotated[info.annotation, info], config=_LEAF_CONFIG)
+    # Built at run time from the field's annotation, so to a type checker it is a value, not a type.
+    leaf: Any = Annotated[info.annotation, info]
+    return TypeAdapter(leaf, config=_LEAF_CONFIG)
 
 
 def _strip(annotation: Any) -> tuple[Any, bool]:

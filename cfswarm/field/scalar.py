@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,6 +22,10 @@ from cfswarm.method.modulation import FieldScale
 from cfswarm.method.params import Prefer
 
 PREFERS: tuple[Prefer, ...] = ("low", "high")
+
+
+def _is_prefer(value: object) -> TypeGuard[Prefer]:
+    return value in PREFERS
 
 
 class ScalarField:
@@ -77,7 +81,7 @@ class ScalarField:
 
         if not isinstance(arena, Arena):
             raise fail(f"arena must be a cfswarm.arena.Arena, not {type(arena).__name__}")
-        if prefer not in PREFERS:
+        if not _is_prefer(prefer):
             raise fail(f"prefer must be 'low' or 'high', not {prefer!r}")
         noise_f = _as_float(noise)
         if noise_f is None or not (math.isfinite(noise_f) and noise_f >= 0.0):
@@ -96,7 +100,7 @@ class ScalarField:
                            f"[{value_min:g}, {value_max:g}]")
         grid.setflags(write=False)
         return cls(grid, arena, value_min=value_min, value_max=value_max,
-                   prefer=prefer,  # narrowed to Prefer by the PREFERS check above
+                   prefer=prefer,  # narrowed to Prefer by the _is_prefer check above
                    noise=noise_f, source=Path(source) if source is not None else None)
 
     # --- read-only attributes -----------------------------------------------------------------

@@ -1,11 +1,12 @@
 """The collective foraging method (docs/method.md): pure, vectorised, one implementation."""
 
 from cfswarm.method.agent import AgentController, agent_step
-from cfswarm.method.core import Edges, StepResult, WallContacts, step, wrap_angle
+from cfswarm.method.core import StepResult, step, wrap_angle
 from cfswarm.method.localview import LocalView, Setpoint
 from cfswarm.method.modulation import FieldScale, desired_sigma, speed_factor
 from cfswarm.method.params import MODULATIONS, PRESETS, MethodParams, Modulation, preset
 from cfswarm.method.swarm import swarm_step
+from cfswarm.spatial.edges import Edges, WallContacts
 
 __all__ = [
     "MODULATIONS",

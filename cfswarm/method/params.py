@@ -8,13 +8,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Any, Literal
+from typing import Any, Literal, TypeGuard
 
 Modulation = Literal["flock", "dm", "sm"]
 Prefer = Literal["low", "high"]
 SpeedModulationTarget = Literal["u", "u_c", "u_max"]
 
 MODULATIONS: tuple[Modulation, ...] = ("flock", "dm", "sm")
+
+
+def is_modulation(name: str) -> TypeGuard[Modulation]:
+    """True when ``name`` is one of :data:`MODULATIONS`."""
+    return name in MODULATIONS
 
 
 @dataclass(frozen=True)
@@ -57,12 +62,15 @@ class MethodParams:
     """σ at the most undesired spot under DM."""
     sigma_max_m: float = 0.8
     """σ at the most desired spot under DM."""
-    sm_strength: float = 0.5
+    sm_strength: float = 0.95
     """P_u, how much SM slows a drone at the most desired spot (0..1)."""
-    sm_exponent: float = 1.0
+    sm_exponent: float = 2.0
     """E_u, shape of SM: factor = 1 − P_u·(1 − b)^E_u."""
-    sm_target: SpeedModulationTarget = "u"
-    """What SM scales: the commanded speed ``u``, the bias ``u_c`` or the clamp ``u_max``."""
+    sm_target: SpeedModulationTarget = "u_max"
+    """What SM scales: the commanded speed ``u``, the bias ``u_c`` or the clamp ``u_max``.
+
+    The defaults (clamp U_max, P_u 0.95, E_u 2) come from docs/sm-study.md: scaling u itself
+    did not steer the flock at all."""
     rate_hz: float = 20.0
     """Control rate; dt = 1 / rate_hz."""
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, TypeGuard
 from urllib.parse import parse_qs
 
 Datarate = Literal["250K", "1M", "2M"]
@@ -96,6 +96,10 @@ def parse_uri(text: str) -> LinkUri:
     raise UriError(f"unsupported link URI {scheme!r}: use {_RADIO_FORM} (or udp://host:port)")
 
 
+def _is_datarate(text: str) -> TypeGuard[Datarate]:
+    return text in DATARATES
+
+
 def _parse_radio(text: str) -> RadioUri:
     body, _, query = text[len("radio://"):].partition("?")
     parts = body.split("/")
@@ -106,7 +110,7 @@ def _parse_radio(text: str) -> RadioUri:
         raise UriError(f"{text!r}: dongle {dongle!r} must be an index (0, 1, …) or a serial")
     if not channel_text.isdigit() or int(channel_text) > CHANNEL_MAX:
         raise UriError(f"{text!r}: channel {channel_text!r} must be an integer 0-{CHANNEL_MAX}")
-    if datarate not in DATARATES:
+    if not _is_datarate(datarate):
         raise UriError(f"{text!r}: data rate {datarate!r} must be one of 250K, 1M, 2M")
     if not _HEX.fullmatch(address_text):
         raise UriError(f"{text!r}: address {address_text!r} must be 1-10 hex digits")

@@ -37,7 +37,7 @@ def start_positions(count: int, arena: Arena, spacing_m: float, margin_m: float,
         raise UsageError(
             f"{count} agents at {spacing_m:.2f} m spacing do not fit in the "
             f"{arena.width_m:g} m × {arena.depth_m:g} m arena; use fewer agents or a larger arena")
-    centre = np.array([rng.uniform(lo[0], hi[0]), rng.uniform(lo[1], hi[1])])
+    centre = np.array([rng.uniform(lo[0], hi[0]), rng.uniform(lo[1], hi[1])], dtype=np.float64)
     return cluster + centre
 
 

@@ -18,7 +18,13 @@ import numpy as np
 
 from cfswarm.arena import Arena
 from cfswarm.field import ScalarField
-from cfswarm.method.params import MODULATIONS, MethodParams, Modulation, with_alignment
+from cfswarm.method.params import (
+    MODULATIONS,
+    MethodParams,
+    Modulation,
+    is_modulation,
+    with_alignment,
+)
 from cfswarm.sim.simulator import ParticleSim, SimSettings
 
 ALIGNMENT_SUFFIX = "-a"
@@ -48,10 +54,10 @@ def parse_variants(text: str) -> list[Variant]:
             continue
         alignment = raw.endswith(ALIGNMENT_SUFFIX)
         base = raw[: -len(ALIGNMENT_SUFFIX)] if alignment else raw
-        if base not in MODULATIONS:
+        if not is_modulation(base):
             raise ValueError(f"unknown method {raw!r} (use {', '.join(MODULATIONS)}, "
                              f"each optionally with {ALIGNMENT_SUFFIX!r} for alignment)")
-        variants.append(Variant(raw, base, alignment))  # type: ignore[arg-type]
+        variants.append(Variant(raw, base, alignment))
     if not variants:
         raise ValueError("no methods given")
     return variants

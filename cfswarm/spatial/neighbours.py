@@ -17,7 +17,8 @@ def neighbour_pairs(positions_m: FloatArray, range_m: float) -> np.ndarray:
     p = np.asarray(positions_m, dtype=np.float64)
     if len(p) < 2:
         return np.empty((0, 2), dtype=np.intp)
-    return cKDTree(p).query_pairs(range_m, output_type="ndarray").astype(np.intp, copy=False)
+    pairs: np.ndarray = cKDTree(p).query_pairs(range_m, output_type="ndarray")
+    return pairs.astype(np.intp, copy=False)
 
 
 def edges_within(positions_m: FloatArray, heading_rad: FloatArray, range_m: float,

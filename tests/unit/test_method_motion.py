@@ -209,13 +209,17 @@ def test_dm_sigma_reaches_the_setpoint(prefer: str, own_value: float, sigma: flo
 def test_sm_factor() -> None:
     # Fixture
     b = np.array([0.0, 0.5, 1.0])
-    sm = preset("real-dm", modulation="sm")                   # P_u 0.5, E_u 1
+    sm = preset("real-dm", modulation="sm", sm_strength=0.5, sm_exponent=1.0)
     sm2 = sm.with_(sm_strength=0.8, sm_exponent=2.0)
     # Test / Assert: 1 − 0.5·(1 − b) = [0.5, 0.75, 1]; 1 − 0.8·(1 − b)² = [0.2, 0.8, 1]
     np.testing.assert_allclose(speed_factor(sm, b), [0.5, 0.75, 1.0], atol=1e-15)
     np.testing.assert_allclose(speed_factor(sm2, b), [0.2, 0.8, 1.0], atol=1e-15)
     for other in ("flock", "dm"):
         np.testing.assert_array_equal(speed_factor(sm.with_(modulation=other), b), [1, 1, 1])
+    # the defaults (docs/sm-study.md): 1 − 0.95·(1 − b)² = [0.05, 0.7625, 1]
+    default = preset("real-dm", modulation="sm")
+    assert (default.sm_target, default.sm_strength, default.sm_exponent) == ("u_max", 0.95, 2.0)
+    np.testing.assert_allclose(speed_factor(default, b), [0.05, 0.7625, 1.0], atol=1e-15)
 
 
 @pytest.mark.parametrize(("target", "gamma", "expected_u"), [
@@ -230,7 +234,8 @@ def test_sm_factor() -> None:
 ])
 def test_sm_targets(target: str, gamma: float, expected_u: float) -> None:
     # Fixture: SM at the most desired spot (own value 0 → b 0), force along the heading
-    params = force_params(gamma, modulation="sm", sm_target=target)
+    params = force_params(gamma, modulation="sm", sm_target=target, sm_strength=0.5,
+                          sm_exponent=1.0)
     # Test
     desired = agent_step(params, SCALE, force_view(0.0, 0.0, own_value=0.0))
     worst = agent_step(params, SCALE, force_view(0.0, 0.0, own_value=255.0))
@@ -359,7 +364,8 @@ def sm_drifts(sm: MethodParams) -> dict[str, np.ndarray]:
 def test_sm_with_alignment_steers_flocks_to_the_desired_side() -> None:
     # Fixture: alignment on; SM applied to the speed clamp (sm_target u_max) with P_u 0.8 — the
     # variant that does steer (see test_sm_default_form_steers_flocks_to_the_desired_side)
-    sm = preset("real-dm-alignment", modulation="sm", sm_target="u_max", sm_strength=0.8)
+    sm = preset("real-dm-alignment", modulation="sm", sm_target="u_max", sm_strength=0.8,
+                sm_exponent=1.0)
     # Test
     drift = sm_drifts(sm)
     # Assert: flocking has no preferred side (measured: 8 of 16 flocks to −x, spread ±2 m);
@@ -370,13 +376,9 @@ def test_sm_with_alignment_steers_flocks_to_the_desired_side() -> None:
     assert (drift["high"] > 0).sum() >= 14 and drift["high"].mean() > 0.15
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "SM in its default form (u ← u·(1 − P_u(1 − b)), P_u 0.5) does not steer an aligned flock: "
-    "with equal σ the proximal forces are pairwise equal and opposite, so with near-equal "
-    "headings they add no net turn; measured 9/16 flocks to the desired side (flock: 8/16). "
-    "method.md leaves SM's form open; drop this marker once the default steers."))
 def test_sm_default_form_steers_flocks_to_the_desired_side() -> None:
-    # Fixture: the default SM (target u, P_u 0.5, E_u 1) with alignment
+    # Fixture: the default SM (clamp U_max, P_u 0.95, E_u 2; docs/sm-study.md) with alignment.
+    # The form first tried (u ← u·(1 − 0.5(1 − b))) did not steer: 9/16 flocks, as flocking.
     sm = preset("real-dm-alignment", modulation="sm")
     # Test
     positions, headings = hex_flocks(16, seed=0, heading_noise_rad=0.1)
