@@ -76,7 +76,7 @@ def plot_sweep_boxes(values: Mapping[tuple[str, int], Sequence[float]], methods:
         positions = [s_index + (m_index - (len(methods) - 1) / 2) * width
                      for s_index in range(len(sizes))]
         boxes = ax.boxplot(data, positions=positions, widths=width * 0.9, patch_artist=True,
-                           manage_ticks=False)
+                           manage_ticks=False, medianprops={"color": "black"})
         for patch in boxes["boxes"]:
             patch.set_facecolor(colours(m_index))
             patch.set_alpha(0.7)
