@@ -1,0 +1,1 @@
+"""Transport adapters of the mock radio: how cflib reaches the emulated Crazyflies."""

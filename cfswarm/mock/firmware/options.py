@@ -1,0 +1,50 @@
+"""How an emulated Crazyflie's firmware presents itself."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+CURRENT_PROTOCOL_VERSION = 12
+"""``CRTP_PROTOCOL_VERSION`` of current firmware (``src/modules/interface/crtp.h``)."""
+
+OLDEST_PROTOCOL_VERSION = 4
+"""The oldest reported version the emulator can serve: below 4 cflib uses the V1 TOC commands,
+which current firmware no longer has."""
+
+
+@dataclass(frozen=True)
+class FirmwareOptions:
+    """Firmware identity and tuning.
+
+    ``protocol_version``: reported CRTP protocol version (cflib picks legacy paths below 12);
+    ``firmware_version``: the version tag string (platform VERSION_GET_FIRMWARE);
+    ``device_type``: platform device type name;
+    ``toc_cache_friendly``: True gives a CRC derived from the TOC content alone, so cflib's
+    TOC cache hits on the next connect; False salts it per firmware instance (every connect
+    downloads the TOC, like a freshly flashed build);
+    ``persistent_params``: full names of params with the extended (persistent) type bit;
+    ``max_catch_up``: log packets per block at most when ``advance_to`` jumps far ahead;
+    ``max_step_s``: longest vehicle step inside ``advance_to`` (s);
+    ``tx_queue_len``: downlink packets the drone buffers; log data beyond is dropped
+    (firmware ``crtp.c`` CRTP_TX_QUEUE_SIZE).
+    """
+
+    protocol_version: int = CURRENT_PROTOCOL_VERSION
+    firmware_version: str = "2026.04"
+    device_type: str = "CF21"
+    toc_cache_friendly: bool = True
+    persistent_params: frozenset[str] = frozenset()
+    max_catch_up: int = 3
+    max_step_s: float = 0.01
+    tx_queue_len: int = 200
+
+    def __post_init__(self) -> None:
+        if not OLDEST_PROTOCOL_VERSION <= self.protocol_version <= 255:
+            raise ValueError(f"protocol_version {self.protocol_version} is outside "
+                             f"{OLDEST_PROTOCOL_VERSION}..255")
+        if self.max_catch_up < 1:
+            raise ValueError("max_catch_up must be at least 1")
+        if self.max_step_s <= 0:
+            raise ValueError("max_step_s must be positive")
+        if self.tx_queue_len < 1:
+            raise ValueError("tx_queue_len must be at least 1")

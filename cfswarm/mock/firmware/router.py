@@ -1,0 +1,217 @@
+"""The firmware of one emulated Crazyflie: routes CRTP packets to its services and the vehicle,
+queues the replies, and runs the log-block timers (firmware ``src/modules/src/crtp.c``)."""
+
+from __future__ import annotations
+
+import os
+import threading
+from collections import deque
+from typing import Protocol
+
+from cfswarm.clock import Clock
+from cfswarm.mock.contract import CRTP_MAX_DATA, Reply, Variable, Violations, split_header
+from cfswarm.mock.firmware import link, log, mem, params, platform
+from cfswarm.mock.firmware.log import LogService
+from cfswarm.mock.firmware.options import FirmwareOptions
+from cfswarm.mock.firmware.params import ParamService
+from cfswarm.mock.firmware.platform import ArmingSupervisor, PlatformService
+from cfswarm.mock.firmware.service import Malformed, Service
+from cfswarm.mock.firmware.toc import Toc
+
+DEFAULT_RADIO_ADDRESS = 0xE7E7E7E7E7
+FIRMWARE_PORTS = (params.PORT, mem.PORT, log.PORT, platform.PORT, link.PORT)
+"""Ports the firmware itself serves: 2 param, 4 mem, 5 log, 13 platform, 15 link."""
+
+
+class VehicleModel(Protocol):
+    """What the firmware needs of the vehicle (``cfswarm.mock.vehicle.Vehicle``).
+
+    Every call comes with the firmware's lock held, so the vehicle needs no lock of its own
+    against the firmware (``Firmware.lock`` guards it for readers such as the world).
+    A vehicle that also has ``request_arming``/``request_crash_recovery``
+    (:class:`~cfswarm.mock.firmware.platform.ArmingSupervisor`) answers the deprecated
+    platform arming commands cflib sends below protocol 12.
+    """
+
+    @property
+    def ports(self) -> tuple[int, ...]:
+        """CRTP ports it decodes (3, 6, 7, 8, 9)."""
+        ...
+
+    @property
+    def powered(self) -> bool:
+        """False once the drone is switched off or has shut down: no ACKs, no replies."""
+        ...
+
+    def handle(self, port: int, channel: int, data: bytes, time_ns: int,
+               broadcast: bool = False) -> list[Reply]:
+        """Decode one packet on one of ``ports``; return its replies."""
+        ...
+
+    def variables(self) -> list[Variable]:
+        """Its log and param variables (read once, when the firmware boots)."""
+        ...
+
+    def advance(self, dt_s: float) -> None:
+        """Simulate ``dt_s`` seconds (≤ ``FirmwareOptions.max_step_s`` per call)."""
+        ...
+
+
+def _firmware_variables() -> list[Variable]:
+    """The firmware's own parameters (firmware ``src/modules/src/version.c`` group)."""
+    return [
+        Variable("param", "firmware", "revision0", "uint32_t", lambda: 0.0),
+        Variable("param", "firmware", "revision1", "uint16_t", lambda: 0.0),
+        Variable("param", "firmware", "modified", "uint8_t", lambda: 0.0),
+    ]
+
+
+class Firmware:
+    """One emulated Crazyflie's firmware; a ``CrtpEndpoint`` for the transport adapters."""
+
+    def __init__(self, vehicle: VehicleModel, options: FirmwareOptions, clock: Clock,
+                 violations: Violations | None = None,
+                 radio_address: int = DEFAULT_RADIO_ADDRESS) -> None:
+        """``radio_address``: the drone's 5-byte radio address (kept for the vehicle's packed
+        extpos ids and for adapters; the firmware itself does not use it)."""
+        clash = set(vehicle.ports) & set(FIRMWARE_PORTS)
+        if clash:
+            raise ValueError(f"the vehicle claims firmware ports {sorted(clash)}")
+        self.options = options
+        self.violations = violations if violations is not None else Violations()
+        self.radio_address = radio_address
+        self.lock = threading.RLock()
+        """Held during every call into the firmware and the vehicle."""
+        self.dropped_log_packets = 0
+        """Log data packets dropped because the downlink queue was full."""
+        self._vehicle = vehicle
+        self._clock = clock
+        self._now_ns = clock.now_ns()
+        self._powered = vehicle.powered
+        self._tx: deque[bytes] = deque()
+
+        self._link = link.LinkService()
+        variables = vehicle.variables() + self._link.variables() + _firmware_variables()
+        salt = b"" if options.toc_cache_friendly else os.urandom(8)
+        self.log_toc = Toc("log", [v for v in variables if v.kind == "log"], crc_salt=salt)
+        self.param_toc = Toc("param", [v for v in variables if v.kind == "param"],
+                             extended=options.persistent_params, crc_salt=salt)
+        self._log = LogService(self.log_toc, boot_ns=self._now_ns)
+        self._params = ParamService(self.param_toc)
+        arming = vehicle if isinstance(vehicle, ArmingSupervisor) else None
+        self._services: dict[int, Service] = {
+            link.PORT: self._link,
+            platform.PORT: PlatformService(options.protocol_version, options.firmware_version,
+                                           options.device_type, arming),
+            log.PORT: self._log,
+            params.PORT: self._params,
+            mem.PORT: mem.MemService(),
+        }
+
+    # -- CrtpEndpoint -----------------------------------------------------------------------
+
+    def handle_packet(self, packet: bytes, broadcast: bool = False) -> None:
+        """One uplink packet (header byte + payload); replies are queued for ``next_reply``."""
+        with self.lock:
+            now = max(self._clock.now_ns(), self._now_ns)
+            self._check_power(now)
+            if not self._powered:
+                return
+            if not packet:
+                self.violations.record(now, -1, -1, b"", "empty packet (no header byte)")
+                return
+            port, channel = split_header(packet[0])
+            data = bytes(packet[1:])
+            replies = self._route(port, channel, data, now, broadcast)
+            if not broadcast:  # nobody listens to the answers to a broadcast
+                self._tx.extend(r.to_bytes() for r in replies)
+            self._tx.extend(r.to_bytes() for r in self._link.release(now))
+
+    def next_reply(self) -> bytes | None:
+        """The next downlink packet, oldest first, or None."""
+        with self.lock:
+            return self._tx.popleft() if self._tx else None
+
+    @property
+    def reachable(self) -> bool:
+        """False while the vehicle is powered off."""
+        return bool(self._vehicle.powered)
+
+    def advance_to(self, time_ns: int) -> None:
+        """Run the vehicle and the log timers up to ``time_ns`` in steps of at most
+        ``max_step_s``, stopping at each log-block tick so samples show the state of their time."""
+        with self.lock:
+            if time_ns <= self._now_ns:
+                return
+            self._check_power(self._now_ns)
+            self._log.skip_backlog(time_ns, self.options.max_catch_up)
+            max_step_ns = max(1, round(self.options.max_step_s * 1e9))
+            t = self._now_ns
+            while t < time_ns:
+                end = min(time_ns, t + max_step_ns)
+                due = self._log.next_due_ns() if self._powered else None
+                if due is not None and due < end:
+                    end = max(due, t)
+                if end > t:
+                    self._vehicle.advance((end - t) / 1e9)
+                    t = end
+                self._now_ns = t
+                self._check_power(t)
+                if self._powered:
+                    self._tx.extend(r.to_bytes() for r in self._link.release(t))
+                    self._queue_log(self._log.fire(t))
+
+    # -- extras -----------------------------------------------------------------------------
+
+    @property
+    def now_ns(self) -> int:
+        """How far ``advance_to`` has run the drone (ns, the world's clock)."""
+        return self._now_ns
+
+    def param_changed(self, group: str, name: str) -> None:
+        """Tell cflib that the drone changed a parameter itself (the firmware's unsolicited
+        MISC VALUE_UPDATED packet, ``paramSetInt``); unknown names are ignored."""
+        with self.lock:
+            reply = self._params.value_updated(group, name)
+            if reply is not None and self._powered:
+                self._tx.append(reply.to_bytes())
+
+    # -- internals --------------------------------------------------------------------------
+
+    def _route(self, port: int, channel: int, data: bytes, now: int,
+               broadcast: bool) -> list[Reply]:
+        try:
+            if len(data) > CRTP_MAX_DATA:
+                raise Malformed(f"{len(data)}-byte payload (CRTP carries at most 30)")
+            service = self._services.get(port)
+            if service is not None:
+                return service.handle(channel, data, now)
+            if port in self._vehicle.ports:
+                return self._vehicle.handle(port, channel, data, now, broadcast)
+            raise Malformed(f"nothing listens on port {port}")
+        except Malformed as bad:
+            self.violations.record(now, port, channel, data, bad.reason)
+            return bad.replies
+        except Exception as exc:  # a bug must not kill cflib's threads; make it a test failure
+            self.violations.record(now, port, channel, data,
+                                   f"emulator error {type(exc).__name__}: {exc}")
+            return []
+
+    def _queue_log(self, packets: list[Reply]) -> None:
+        # firmware: logRunBlock uses the non-blocking crtpSendPacket, so a full queue drops data
+        for packet in packets:
+            if len(self._tx) >= self.options.tx_queue_len:
+                self.dropped_log_packets += 1
+            else:
+                self._tx.append(packet.to_bytes())
+
+    def _check_power(self, now: int) -> None:
+        powered = bool(self._vehicle.powered)
+        if powered == self._powered:
+            return
+        self._powered = powered
+        self._tx.clear()
+        self._log.reset()  # a power cycle reboots: no log blocks survive
+        self._link.reset()
+        if powered:
+            self._log.boot_ns = now
