@@ -1,0 +1,124 @@
+"""What can be configured about one emulated Crazyflie, with the firmware defaults it mirrors.
+
+Units are in the names. Frames: world (x, y, z up, m), yaw counter-clockwise in degrees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+PROTOCOL_VERSION_CURRENT = 12
+"""The CRTP protocol version the current firmware reports (``src/modules/interface/crtp.h``)."""
+
+
+@dataclass(frozen=True)
+class VehicleOptions:
+    """Options of one emulated Crazyflie (the defaults are a stock Crazyflie 2.1).
+
+    Firmware sources of the defaults are named next to each group.
+    """
+
+    # -- identity and decoding -----------------------------------------------------------------
+    protocol_version: int = PROTOCOL_VERSION_CURRENT
+    """Reported CRTP protocol version. Both setpoint type sets are always decoded (as the
+    firmware does); a type that cflib would not send at this version is recorded as a violation
+    (legacy types 1, 2, 5 at ≥ 9; types 8..10 at ≤ 8; manual 11 at < 10; GO_TO_2 and SPIRAL at
+    < 8; START_TRAJECTORY_2 at < 10; the supervisor port at < 11, its e-stop commands at < 12)."""
+    strict_protocol: bool = True
+    """Record the protocol-version mismatches above as violations."""
+
+    # -- start ------------------------------------------------------------------------------------
+    start_x_m: float = 0.0
+    start_y_m: float = 0.0
+    start_yaw_deg: float = 0.0
+    """Start pose on the ground (z = 0), world frame."""
+    estimate_starts_at_truth: bool = False
+    """False (the firmware): the Kalman filter boots at ``kalman.initialX/Y/Z`` = 0 until extpos
+    arrives (``kalman_core_params_defaults.h``). True: it boots at the true start position."""
+
+    # -- supervisor (supervisor.c, platform_defaults.h, Kconfig) ----------------------------------
+    arming_required: bool = False
+    """``CONFIG_MOTORS_REQUIRE_ARMING``: n on a stock CF2.1 (auto-arm), y on the CF2.1 Brushless."""
+    preflight_timeout_s: float = 30.0
+    """``PREFLIGHT_TIMEOUT_MS``: armed but not flying this long → disarm."""
+    landing_timeout_s: float = 3.0
+    """``LANDING_TIMEOUT_MS``: time in Landed before Reset."""
+    tumble_check_enabled: bool = True
+    """``SUPERVISOR_TUMBLE_CHECK_ENABLE``."""
+
+    # -- estimator (estimator_kalman.c, kalman_core.c, crtp_localization_service.c) ---------------
+    estimator: int = 2
+    """``stabilizer.estimator`` at boot: 2 Kalman (a positioning deck or a config selects it),
+    1 complementary (a bare CF2.1; extpos is then not fused)."""
+    extpos_noise_std_m: float = 0.0
+    """Extra Gaussian noise on each fused external position (m)."""
+    extpos_delay_s: float = 0.0
+    """Delay between the packet and its fusion in the estimator (s)."""
+    process_noise_m2_s: float = 1.0e-3
+    """Growth of the position variance per second without measurements (m²/s)."""
+    drift_velocity_std_m_s: float = 0.02
+    """Std of the random-walk velocity bias of dead reckoning, per √s (m/s/√s): the estimate
+    drifts at this order without position input."""
+
+    # -- battery (pm_stm32f4.c, platform_defaults_cf2.h) ------------------------------------------
+    battery_capacity_mah: float = 250.0
+    """Nominal capacity of the stock 250 mAh LiPo."""
+    battery_start_soc: float = 1.0
+    """State of charge at boot, 0..1."""
+    battery_internal_resistance_ohm: float = 0.06
+    """Voltage sag per ampere (Ω)."""
+    idle_current_a: float = 0.12
+    """Current with motors off (A)."""
+    hover_current_a: float = 5.0
+    """Extra current at hover thrust (A); scales with (thrust/hover)^1.5."""
+    drain_scale: float = 1.0
+    """Multiplier on charge consumption (> 1 accelerates drain in tests)."""
+    low_voltage_v: float = 3.2
+    """``DEFAULT_BAT_LOW_VOLTAGE`` (param ``pm.lowVoltage``)."""
+    critical_low_voltage_v: float = 3.0
+    """``DEFAULT_BAT_CRITICAL_LOW_VOLTAGE`` (param ``pm.criticalLowVoltage``)."""
+    low_duration_s: float = 5.0
+    """``DEFAULT_BAT_LOW_DURATION_TO_TRIGGER_SEC``: below a threshold this long → state change."""
+    inactivity_shutdown_s: float = 300.0
+    """``PM_SYSTEM_SHUTDOWN_TIMEOUT`` (5 min without any setpoint while on battery → power off)."""
+
+    # -- dynamics (position_controller_pid.c defaults, observed CF2.1 behaviour) ------------------
+    position_gain_1_s: float = 2.0
+    """Position loop gain (firmware ``posCtlPid.xKp = zKp = 2``), 1/s."""
+    velocity_gain_1_s: float = 4.0
+    """Velocity loop gain (1/s): velocity setpoints settle in about 1 s."""
+    position_mode_max_speed_xy_m_s: float = 1.0
+    """``posCtlPid.xVelMax``: position setpoints are approached at most this fast."""
+    position_mode_max_speed_z_m_s: float = 1.0
+    """``posCtlPid.zVelMax``."""
+    max_accel_xy_m_s2: float = 3.6
+    """Horizontal acceleration limit (≈ g·tan 20°, ``pidRate rpLimit``)."""
+    hover_thrust_ratio: float = 0.58
+    """Thrust fraction at hover (≈ 38000/65535 on a CF2.1)."""
+    hover_thrust_u16: int = 38000
+    """Raw thrust that hovers under RPYT/manual setpoints."""
+    yaw_gain_1_s: float = 3.0
+    """Yaw loop gain for absolute yaw setpoints (1/s)."""
+    max_yaw_rate_deg_s: float = 400.0
+    """Yaw rate limit (deg/s)."""
+    level_out_drag_1_s: float = 1.0
+    """Horizontal velocity decay with level attitude and x/y control off (1/s)."""
+    crash_speed_m_s: float = 2.0
+    """Ground impact (or collision) faster than this flips the drone: it counts as crashed
+    (2 m/s ≈ a 20 cm drop with the motors off)."""
+    physics_step_s: float = 0.01
+    """Largest internal step of ``advance`` (the HL commander runs at 100 Hz)."""
+
+    # -- strict decoding ranges -------------------------------------------------------------------
+    setpoint_position_limit_m: float = 30.0
+    """|x|, |y| and z above this (or z < -1 m) in any setpoint is out of range."""
+    setpoint_speed_limit_m_s: float = 5.0
+    """Speed setpoints above this are out of range for a Crazyflie."""
+    setpoint_yaw_rate_limit_deg_s: float = 1000.0
+    """Yaw rate setpoints above this are out of range."""
+
+    # -- introspection ----------------------------------------------------------------------------
+    history_length: int = 5000
+    """Decoded commands kept for ``state().commands`` (oldest dropped)."""
+    rssi_dbm: int = 40
+    """``radio.rssi`` (uint8, −dBm) until the transport sets ``Vehicle.rssi``."""

@@ -1,0 +1,76 @@
+"""The firmware's ``setpoint_t`` (``src/modules/interface/stabilizer_types.h``) and priorities.
+
+Positions in m and velocities in m/s, world frame unless ``velocity_body``; angles in degrees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from enum import IntEnum
+
+Vec3 = tuple[float, float, float]
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+class Mode(IntEnum):
+    """``stab_mode_t``: what a setpoint axis controls."""
+
+    DISABLE = 0
+    ABS = 1
+    VELOCITY = 2
+
+
+class Priority(IntEnum):
+    """``COMMANDER_PRIORITY_*`` (``commander.h``); HIGHLEVEL is also ONBOARD_GUIDANCE/LOWEST."""
+
+    DISABLE = 0
+    HIGHLEVEL = 1
+    CRTP = 2
+    EXTRX = 3
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """One setpoint as the stabilizer sees it. All-disabled with zero thrust = motors off.
+
+    ``kind`` names the decoder that made it ("null", "velocity_world", "hover", "position", …);
+    ``thrust`` is the raw 0..65535 value used when z is disabled (attitude setpoints).
+    """
+
+    kind: str = "null"
+    timestamp_ns: int = 0
+    mode_x: Mode = Mode.DISABLE
+    mode_y: Mode = Mode.DISABLE
+    mode_z: Mode = Mode.DISABLE
+    position_m: Vec3 = ZERO3
+    velocity_m_s: Vec3 = ZERO3
+    acceleration_m_s2: Vec3 = ZERO3
+    velocity_body: bool = False
+    mode_roll: Mode = Mode.DISABLE
+    mode_pitch: Mode = Mode.DISABLE
+    mode_yaw: Mode = Mode.DISABLE
+    roll_deg: float = 0.0
+    pitch_deg: float = 0.0
+    yaw_deg: float = 0.0
+    yaw_rate_deg_s: float = 0.0
+    thrust: float = 0.0
+
+    @property
+    def is_null(self) -> bool:
+        """True when the controller cuts the motors (``nullSetpoint`` in ``commander.c``)."""
+        return (self.mode_x == Mode.DISABLE and self.mode_y == Mode.DISABLE
+                and self.mode_z == Mode.DISABLE and self.thrust <= 0.0)
+
+    def stamped(self, timestamp_ns: int) -> Setpoint:
+        return replace(self, timestamp_ns=timestamp_ns)
+
+
+NULL_SETPOINT = Setpoint()
+
+
+def level_out(sp: Setpoint) -> Setpoint:
+    """``supervisorOverrideSetpoint`` in WarningLevelOut: x/y off, level attitude, no yaw rate,
+    "Keep Z as it is" (``supervisor.c``)."""
+    return replace(sp, kind=sp.kind, mode_x=Mode.DISABLE, mode_y=Mode.DISABLE,
+                   mode_roll=Mode.ABS, mode_pitch=Mode.ABS, mode_yaw=Mode.VELOCITY,
+                   roll_deg=0.0, pitch_deg=0.0, yaw_rate_deg_s=0.0)
