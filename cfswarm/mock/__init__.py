@@ -1,4 +1,12 @@
-"""The mock radio: an emulated Crazyflie behind the real cflib (work in progress, issue 3).
+"""The mock radio: emulated Crazyflies behind the real cflib (docs/mock.md).
 
-See :mod:`cfswarm.mock.contract` for how its parts fit together.
+    with cfswarm.mock.mock_radio("fleet.yaml") as world:
+        ...plain cflib code at the fleet's radio:// URIs...
+
+See :mod:`cfswarm.mock.contract` for how the parts fit together.
 """
+
+from cfswarm.mock import faults
+from cfswarm.mock.radio import DroneReport, MockRadio, mock_radio
+
+__all__ = ["DroneReport", "MockRadio", "faults", "mock_radio"]

@@ -35,9 +35,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-import cflib.crtp.radiodriver as cf_radiodriver  # type: ignore[import-untyped]
-import cflib.drivers.crazyradio as cf_crazyradio  # type: ignore[import-untyped]
-import usb.core  # type: ignore[import-untyped]
+import cflib.crtp.radiodriver as cf_radiodriver
+import cflib.drivers.crazyradio as cf_crazyradio
+import usb.core
 
 from cfswarm.mock.world import BROADCAST_ADDRESS, DroneLink, MockWorld
 from cfswarm.radio.uri import Datarate

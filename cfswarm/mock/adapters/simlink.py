@@ -25,10 +25,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-import cflib.crtp  # type: ignore[import-untyped, unused-ignore]
-from cflib.crtp.crtpdriver import CRTPDriver  # type: ignore[import-untyped, unused-ignore]
-from cflib.crtp.crtpstack import CRTPPacket  # type: ignore[import-untyped, unused-ignore]
-from cflib.crtp.exceptions import WrongUriType  # type: ignore[import-untyped, unused-ignore]
+import cflib.crtp
+from cflib.crtp.crtpdriver import CRTPDriver
+from cflib.crtp.crtpstack import CRTPPacket
+from cflib.crtp.exceptions import WrongUriType
 
 from cfswarm.mock.contract import CrtpEndpoint
 
