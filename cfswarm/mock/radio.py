@@ -227,14 +227,18 @@ def _radio_address(uri: str) -> int:
 @contextmanager
 def mock_radio(fleet_or_uris: FleetConfig | str | Path | Iterable[str], *,
                clock: Clock | None = None, seed: int = 0, usb_cost: UsbCost | None = None,
-               **options: Any) -> Iterator[MockRadio]:
+               dongles: int | None = None, **options: Any) -> Iterator[MockRadio]:
     """Emulated drones at the fleet's (or the given) URIs for the ``with`` block.
 
     ``fleet_or_uris``: a :class:`FleetConfig`, a fleet file path, or URIs (``radio://…`` for
     the fake Crazyradio, ``sim://<name>`` for the thread-free driver). ``clock``: the drones'
     time base, a :class:`SteppedClock` by default (step it with :meth:`MockRadio.advance`); with
     a :class:`RealClock` the drones run in real time (a dry run). ``seed`` seeds radio loss and
-    sensor noise. ``usb_cost``: the fake dongles' modelled USB time. Any other keyword is an
+    sensor noise. ``usb_cost``: the fake dongles' modelled USB time. ``dongles``: how many fake
+    Crazyradios to plug in (default: enough for the dongle indices of the ``radio://`` URIs);
+    a spare one serves a dedicated sender such as
+    :class:`~cfswarm.radio.broadcast.PositionBroadcaster`, which must not share a dongle with
+    cflib's links (as on hardware). Any other keyword is an
     option of :class:`FirmwareOptions` or :class:`VehicleOptions` (e.g. ``protocol_version``,
     ``arming_required``, ``drain_scale``) applied to every drone.
     """
@@ -269,7 +273,7 @@ def mock_radio(fleet_or_uris: FleetConfig | str | Path | Iterable[str], *,
                 stack.enter_context(simlink.registered(uri[len(simlink.SCHEME):], d.firmware))
         if len(sim_drones) < len(drones):
             mock.radios = stack.enter_context(
-                fake_crazyradios(world, cost=usb_cost, advance_on_transfer=real_time))
+                fake_crazyradios(world, dongles, cost=usb_cost, advance_on_transfer=real_time))
         if real_time:
             stack.enter_context(_ticking(mock))
         yield mock
