@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cfswarm.commands.sim",
     "cfswarm.commands.sweep",
     "cfswarm.commands.field",
+    "cfswarm.commands.mock_server",
 )
 
 

@@ -1,0 +1,198 @@
+"""``cfswarm mock-server`` through the real CLI entry point, reached by unmodified cflib over UDP.
+
+Every wait is bounded; the server runs in a thread (``--seconds``) or a subprocess (Ctrl-C), and
+the ``no_leftover_threads`` fixture checks that nothing outlives a test. Loopback only.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import cflib.crtp
+import pytest
+from cflib.crazyflie import Crazyflie
+from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+
+from cfswarm.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]
+FLEET = str(ROOT / "fleet.yaml")
+DRONES = ("cf01", "cf02", "cf03", "cf04", "cf05", "cf06")
+
+
+def _other_threads() -> set[threading.Thread]:
+    return {t for t in threading.enumerate() if t is not threading.current_thread()}
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_threads() -> Iterator[None]:
+    before = _other_threads()
+    yield
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and _other_threads() - before:
+        time.sleep(0.02)
+    left = _other_threads() - before
+    assert not left, f"threads left running: {sorted(t.name for t in left)}"
+
+
+def _free_base_port(count: int) -> int:
+    """A port p such that p … p + count - 1 are free UDP ports on 127.0.0.1 right now."""
+    for _ in range(50):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind(("127.0.0.1", 0))
+            base = int(probe.getsockname()[1])
+        if base + count > 65535:
+            continue
+        held: list[socket.socket] = []
+        try:
+            for port in range(base, base + count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                held.append(s)
+                s.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in held:
+                s.close()
+    raise RuntimeError("no run of free UDP ports found")
+
+
+def _answers(port: int) -> bool:
+    """True if something on the port answers cflib's scan probe (a null packet)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(0.05)
+        try:
+            s.sendto(b"\xff", ("127.0.0.1", port))
+            return s.recv(64) == b"\xff"
+        except OSError:  # timeout, or ICMP port unreachable
+            return False
+
+
+def _wait_for(condition: Callable[[], bool], timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.02)
+    return condition()
+
+
+def _port_is_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
+
+
+def _read_params(uri: str, names: list[str], set_first: dict[str, int] | None = None
+                 ) -> list[str]:
+    """Connect with stock cflib (fresh TOC cache), set then read params, close."""
+    cflib.crtp.init_drivers()
+    with tempfile.TemporaryDirectory() as cache:
+        with SyncCrazyflie(uri, cf=Crazyflie(rw_cache=cache)) as scf:
+            for name, value in (set_first or {}).items():  # set_value's answer comes later
+                written = threading.Event()
+                group, short = name.split(".")
+
+                def on_update(_name: str, text: str, value: int = value,
+                              written: threading.Event = written) -> None:
+                    if text == str(value):  # cflib may first report the value it had
+                        written.set()
+
+                scf.cf.param.add_update_callback(group=group, name=short, cb=on_update)
+                scf.cf.param.set_value(name, value)
+                assert written.wait(timeout=5.0), f"no answer to writing {name}"
+            return [str(scf.cf.param.get_value(name, timeout=5)) for name in names]
+
+
+def test_serves_the_fleet_to_unmodified_cflib_and_stops_after_seconds(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    base = _free_base_port(len(DRONES))
+    status: list[int] = []
+    server = threading.Thread(target=lambda: status.append(main(
+        ["mock-server", FLEET, "--base-port", str(base), "--seconds", "5"])))
+    server.start()
+    try:
+        assert _wait_for(lambda: _answers(base + 5), timeout_s=5.0), "server never came up"
+        # Fixture / Test: the 6th drone of the fleet, at base + 5
+        values = _read_params(f"udp://127.0.0.1:{base + 5}",
+                              ["stabilizer.estimator", "commander.enHighLevel"],
+                              set_first={"commander.enHighLevel": 1})
+    finally:
+        server.join(timeout=10.0)
+    # Assert
+    assert not server.is_alive()
+    assert status == [0]
+    assert values == ["2", "1"]
+    out = capsys.readouterr().out
+    for i, name in enumerate(DRONES):
+        line = next(line for line in out.splitlines() if f" {name} " in line)
+        assert f"udp://127.0.0.1:{base + i}" in line and f"E7E7E7E70{i + 1}" in line
+    assert "stopped" in out
+    assert all(_port_is_free(base + i) for i in range(len(DRONES)))
+
+
+def test_ctrl_c_stops_the_server_cleanly() -> None:
+    base = _free_base_port(len(DRONES))
+    env = {**os.environ, "COLUMNS": "120", "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "cfswarm", "mock-server", FLEET,
+                             "--base-port", str(base), "--seconds", "60"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        assert _wait_for(lambda: _answers(base) or proc.poll() is not None, timeout_s=20.0)
+        assert proc.poll() is None, proc.communicate()
+        assert _read_params(f"udp://127.0.0.1:{base}", ["stabilizer.estimator"]) == ["2"]
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert err == ""
+    assert f"udp://127.0.0.1:{base}" in out and "stopped" in out
+    assert _port_is_free(base)
+
+
+def test_an_invalid_fleet_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str],
+                                                  tmp_path: Path) -> None:
+    bad = tmp_path / "fleet.yaml"
+    text = Path(FLEET).read_text().replace("path: fields/", f"path: {ROOT}/fields/")
+    bad.write_text(text.replace("fileversion: 1", "fileversion: 7"))
+    assert main(["mock-server", str(bad), "--seconds", "1"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "fileversion" in err
+    assert main(["mock-server", str(tmp_path / "missing.yaml")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+
+
+def test_a_port_in_use_is_one_line_and_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    base = _free_base_port(len(DRONES))
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", base + 2))
+        status = main(["mock-server", FLEET, "--base-port", str(base), "--seconds", "1"])
+    out, err = capsys.readouterr()
+    assert status == 2
+    assert out == "" and err.count("\n") == 1
+    assert f"udp://127.0.0.1:{base + 2}" in err and "--base-port" in err
+    assert all(_port_is_free(base + i) for i in range(len(DRONES)))  # nothing half-bound
+
+
+def test_a_base_port_without_room_for_the_fleet_is_refused(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["mock-server", FLEET, "--base-port", "65533"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and "--base-port 65533" in err
