@@ -272,8 +272,10 @@ def mock_radio(fleet_or_uris: FleetConfig | str | Path | Iterable[str], *,
             for uri, d in sim_drones.items():
                 stack.enter_context(simlink.registered(uri[len(simlink.SCHEME):], d.firmware))
         if len(sim_drones) < len(drones):
+            # On a real clock the ticker below runs the drones; running the whole world on every
+            # USB transfer as well cost a third of the CPU for no visible gain (docs/benchmarks.md)
             mock.radios = stack.enter_context(
-                fake_crazyradios(world, dongles, cost=usb_cost, advance_on_transfer=real_time))
+                fake_crazyradios(world, dongles, cost=usb_cost))
         if real_time:
             stack.enter_context(_ticking(mock))
         yield mock
