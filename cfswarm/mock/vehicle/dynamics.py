@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from cfswarm.mock.vehicle.setpoint import Mode, Setpoint, Vec3
+from cfswarm.mock.vehicle.setpoint import Mode, Setpoint, Vec3, vec3
 
 GRAVITY_M_S2 = 9.81
 _GRAVITY_UP = np.array([0.0, 0.0, GRAVITY_M_S2])
@@ -173,9 +173,7 @@ class Dynamics:
                       (float(az) + GRAVITY_M_S2) / GRAVITY_M_S2)
 
     def position_tuple(self) -> Vec3:
-        p = self.position_m
-        return (float(p[0]), float(p[1]), float(p[2]))
+        return vec3(self.position_m)
 
     def velocity_tuple(self) -> Vec3:
-        v = self.velocity_m_s
-        return (float(v[0]), float(v[1]), float(v[2]))
+        return vec3(self.velocity_m_s)

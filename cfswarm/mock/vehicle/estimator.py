@@ -17,7 +17,7 @@ from collections import deque
 import numpy as np
 
 from cfswarm.mock.vehicle.localization import Measurement
-from cfswarm.mock.vehicle.setpoint import Vec3
+from cfswarm.mock.vehicle.setpoint import Vec3, vec3
 
 ESTIMATOR_COMPLEMENTARY = 1
 ESTIMATOR_KALMAN = 2
@@ -105,9 +105,7 @@ class Estimator:
         self.measurements_fused += 1
 
     def position_tuple(self) -> Vec3:
-        p = self.position_m
-        return (float(p[0]), float(p[1]), float(p[2]))
+        return vec3(self.position_m)
 
     def velocity_tuple(self) -> Vec3:
-        v = self.velocity_m_s
-        return (float(v[0]), float(v[1]), float(v[2]))
+        return vec3(self.velocity_m_s)

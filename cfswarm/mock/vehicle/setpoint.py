@@ -5,11 +5,20 @@ Positions in m and velocities in m/s, world frame unless ``velocity_body``; angl
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from enum import IntEnum
 
+import numpy as np
+import numpy.typing as npt
+
 Vec3 = tuple[float, float, float]
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+def vec3(values: Sequence[float] | npt.NDArray[np.float64]) -> Vec3:
+    """The first three entries of an array or sequence as a plain float triple."""
+    return (float(values[0]), float(values[1]), float(values[2]))
 
 
 class Mode(IntEnum):
