@@ -80,7 +80,10 @@ class RadioConfig:
 
 @dataclass(frozen=True)
 class MocapOrigin:
-    """Where the arena frame sits in the mocap frame: arena = rotate(yaw) · (mocap − offset)."""
+    """Where the arena frame sits in the mocap frame: ``offset_m`` is the arena origin in mocap
+    coordinates and ``yaw_deg`` the angle of the arena x axis from the mocap x axis
+    (counter-clockwise from above), so arena = Rz(yaw)ᵀ · (mocap − offset)
+    (:mod:`cfswarm.mocap.frames`, docs/mocap-frames.md)."""
 
     offset_m: tuple[float, float, float]
     yaw_deg: float

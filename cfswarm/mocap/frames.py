@@ -1,0 +1,458 @@
+"""One frame convention: every mocap pose is converted here, and only here, to the arena frame.
+
+The arena frame is the Crazyflie's: right-handed, Z up, metres, with the origin and x axis that
+``fleet.yaml`` ``mocap.origin`` places in the mocap frame. Orientations are unit quaternions in
+cflib's order **x, y, z, w** (``send_extpose(x, y, z, qx, qy, qz, qw)``), body → arena.
+
+A conversion has three steps, applied in this order (``docs/mocap-frames.md``):
+
+1. units: ``p = scale_to_m · p_raw`` (QTM streams millimetres);
+2. axes: ``p_mocap = A · p`` and ``R_mocap = A · R_raw · Aᵀ``, with ``A`` the convention's
+   ``axes`` matrix (identity for Z-up systems; a cyclic permutation for Y-up OptiTrack);
+3. origin: ``p_arena = Rz(−yaw) · (p_mocap − offset)`` and ``R_arena = Rz(−yaw) · R_mocap``, where
+   ``offset`` is the arena origin in the (metric, Z-up) mocap frame and ``yaw`` the angle of the
+   arena x axis from the mocap x axis, counter-clockwise seen from above (docs/config.md
+   ``mocap.origin``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import lru_cache
+from types import MappingProxyType
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from cfswarm.config.fleet import MocapOrigin, MocapType
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+RotationInput = Literal["quat_xyzw", "quat_wxyz", "matrix_colmajor", "matrix_rowmajor"]
+"""How a system delivers orientation: a quaternion in either order, or 9 floats of a 3×3 matrix."""
+UpAxis = Literal["y", "z"]
+Handedness = Literal["right", "left"]
+
+NO_OFFSET = MocapOrigin(offset_m=(0.0, 0.0, 0.0), yaw_deg=0.0)
+"""The arena frame is the mocap frame (the fleet.yaml default)."""
+
+_MIN_QUAT_NORM = 1e-6
+"""A quaternion shorter than this is degenerate (not a rotation), not merely unnormalised."""
+_ORTHONORMAL_TOL = 1e-3
+"""Largest |R·Rᵀ − I| element accepted for a streamed rotation matrix (float32 gives ~1e-7)."""
+
+Matrix3 = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
+_IDENTITY: Matrix3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+# Y-up to Z-up: (x, y, z)_arena = (z, x, y)_source. The rule of the shared reference
+# (mocap-and-logging.md §3.2, "(x, y, z)_cf = (z, x, y)_motive; apply the same permutation to the
+# vector part" of the quaternion). A cyclic permutation: det +1, so it stays right-handed. The other
+# common choice, (x, −z, y), differs from it only by a 90° yaw, which mocap.origin.yaw_deg absorbs.
+_Y_UP_TO_Z_UP: Matrix3 = ((0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
+
+
+@dataclass(frozen=True)
+class FrameConvention:
+    """How one system (or client library) delivers a pose, as data.
+
+    ``axes`` is the 3×3 matrix A (rows) taking the source's axes to a right-handed Z-up frame:
+    ``p_zup = A · p_source``. ``up_axis`` and ``handedness`` describe the source and are checked
+    against ``axes``. ``source`` says where each fact comes from.
+    """
+
+    name: str
+    scale_to_m: float
+    """Metres per source length unit (0.001 for millimetres)."""
+    up_axis: UpAxis
+    handedness: Handedness
+    rotation: RotationInput
+    axes: Matrix3
+    source: str
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.scale_to_m) and self.scale_to_m > 0.0):
+            raise ValueError(f"{self.name}: scale_to_m must be > 0, got {self.scale_to_m}")
+        a = np.asarray(self.axes, dtype=np.float64)
+        if a.shape != (3, 3) or not np.allclose(a @ a.T, np.eye(3)):
+            raise ValueError(f"{self.name}: axes must be an orthonormal 3×3 matrix")
+        det = float(np.linalg.det(a))
+        if (det > 0.0) != (self.handedness == "right"):
+            raise ValueError(f"{self.name}: axes (det {det:+.0f}) are not {self.handedness}-handed")
+        up = np.zeros(3)
+        up["xyz".index(self.up_axis)] = 1.0
+        if not np.allclose(a @ up, (0.0, 0.0, 1.0)):
+            raise ValueError(f"{self.name}: axes do not take the {self.up_axis} axis to z")
+
+    @property
+    def axes_matrix(self) -> FloatArray:
+        """A as a (3, 3) array: Z-up = A · source."""
+        return np.asarray(self.axes, dtype=np.float64)
+
+
+# --- the named conventions -------------------------------------------------------------------
+
+QTM_RT = FrameConvention(
+    name="qtm-rt", scale_to_m=0.001, up_axis="z", handedness="right", rotation="matrix_colmajor",
+    axes=_IDENTITY,
+    source=("QTM RT 6D component (type 5; 6D-residual, type 11, has the same layout): <3f> "
+            "position in mm, <9f> rotation matrix (qtm_rt/packet.py RT6DBodyPosition, "
+            "RT6DBodyRotation; mocap-and-logging.md §2.1, §3.1). QTM's default world frame is "
+            "Z-up (§2.1). The 9 floats are column-major: Bitcraze's qualisys_hl_commander.py "
+            "builds rot[i][j] = r[3j+i] for Rotation.from_matrix; ViSP vpMocapQualisys.cpp fills "
+            "M[i][j] column by column. QTM's manual: P_global = R · P_local + P_origin."),
+)
+MOTIONCAPTURE_QUALISYS = FrameConvention(
+    name="motioncapture-qualisys", scale_to_m=1.0, up_axis="z", handedness="right",
+    rotation="quat_wxyz", axes=_IDENTITY,
+    source=("libmotioncapture src/qualisys.cpp: streams 6DEuler, divides positions by 1000 and "
+            "builds the quaternion from Rx(a1)·Ry(a2)·Rz(a3); occluded (NaN) bodies are left out. "
+            "The Python binding gives .position (float32 ×3, m) and .rotation with .w .x .y .z "
+            "(src/python_bindings.cpp)."),
+)
+MOTIONCAPTURE_VICON = FrameConvention(
+    name="motioncapture-vicon", scale_to_m=1.0, up_axis="z", handedness="right",
+    rotation="quat_wxyz", axes=_IDENTITY,
+    source=("libmotioncapture src/vicon.cpp: Translation[i] / 1000.0 (SDK millimetres to metres), "
+            "quaternion from GetSegmentGlobalRotationQuaternion (x, y, z, w) into Eigen "
+            "(w, x, y, z). "
+            "Vicon's world frame is Z-up (mocap-and-logging.md §2.3, recalled, not verified)."),
+)
+MOTIONCAPTURE_OPTITRACK = FrameConvention(
+    name="motioncapture-optitrack", scale_to_m=1.0, up_axis="y", handedness="right",
+    rotation="quat_wxyz", axes=_Y_UP_TO_Z_UP,
+    source=("libmotioncapture src/optitrack.cpp: NatNet x, y, z, qx, qy, qz, qw passed through "
+            "unchanged (an axis remap exists only in commented-out code, L87-91); Motive streams "
+            "metres and is Y-up by default (mocap-and-logging.md §1.4, §2.2, §3.1, not verified)."),
+)
+MOTIONCAPTURE_OPTITRACK_ZUP = FrameConvention(
+    name="motioncapture-optitrack-zup", scale_to_m=1.0, up_axis="z", handedness="right",
+    rotation="quat_wxyz", axes=_IDENTITY,
+    source=("As motioncapture-optitrack, with Motive's streaming 'Up Axis' set to Z "
+            "(mocap-and-logging.md §2.2, §3.2)."),
+)
+MOTIONCAPTURE_VRPN = FrameConvention(
+    name="motioncapture-vrpn", scale_to_m=1.0, up_axis="z", handedness="right",
+    rotation="quat_wxyz", axes=_IDENTITY,
+    source=("libmotioncapture src/vrpn.cpp: tracker pos passed through as streamed, quat[0..3] = "
+            "x, y, z, w into Eigen (w, x, y, z). No unit or axis conversion: the VRPN server must "
+            "stream metres, Z-up."),
+)
+MOTIONCAPTURE_MOCK = FrameConvention(
+    name="motioncapture-mock", scale_to_m=1.0, up_axis="z", handedness="right",
+    rotation="quat_wxyz", axes=_IDENTITY,
+    source=("libmotioncapture mock: rigid_bodies 'name(x,y,z,qw,qx,qy,qz)', as written "
+            "(mocap-and-logging.md §1.3)."),
+)
+NATNET = FrameConvention(
+    name="natnet", scale_to_m=1.0, up_axis="y", handedness="right", rotation="quat_xyzw",
+    axes=_Y_UP_TO_Z_UP,
+    source=("NatNet rigid body on the wire: id, x, y, z, qx, qy, qz, qw "
+            "(mocap-and-logging.md §2.2); Motive Y-up by default, metres."),
+)
+ARENA = FrameConvention(
+    name="arena", scale_to_m=1.0, up_axis="z", handedness="right", rotation="quat_xyzw",
+    axes=_IDENTITY,
+    source="cfswarm's own poses (mock world, replay of recorded arena-frame poses): no conversion.",
+)
+
+CONVENTIONS: Mapping[str, FrameConvention] = MappingProxyType({
+    c.name: c for c in (QTM_RT, MOTIONCAPTURE_QUALISYS, MOTIONCAPTURE_VICON,
+                        MOTIONCAPTURE_OPTITRACK, MOTIONCAPTURE_OPTITRACK_ZUP, MOTIONCAPTURE_VRPN,
+                        MOTIONCAPTURE_MOCK, NATNET, ARENA)})
+"""Every named convention, by name."""
+
+_DEFAULT_FOR_TYPE: Mapping[str, FrameConvention] = MappingProxyType({
+    "qualisys": QTM_RT,  # issue 4: qualisys goes through qtm-rt
+    "vicon": MOTIONCAPTURE_VICON,
+    "optitrack": MOTIONCAPTURE_OPTITRACK,
+    "vrpn": MOTIONCAPTURE_VRPN,
+    "mock": ARENA,
+    "replay": ARENA,
+})
+
+
+def convention_for(mocap_type: MocapType) -> FrameConvention:
+    """The default convention of a fleet.yaml ``mocap.type`` (its source's native frame)."""
+    return _DEFAULT_FOR_TYPE[mocap_type]
+
+
+# --- quaternion and matrix helpers -----------------------------------------------------------
+
+def xyzw_from_wxyz(quat_wxyz: ArrayLike) -> FloatArray:
+    """Reorder (..., 4) quaternions w, x, y, z (motioncapture) to x, y, z, w (cflib, scipy)."""
+    q = np.asarray(quat_wxyz, dtype=np.float64)
+    return q[..., [1, 2, 3, 0]]
+
+
+def wxyz_from_xyzw(quat_xyzw: ArrayLike) -> FloatArray:
+    """Reorder (..., 4) quaternions x, y, z, w to w, x, y, z."""
+    q = np.asarray(quat_xyzw, dtype=np.float64)
+    return q[..., [3, 0, 1, 2]]
+
+
+def normalise_quat(quat: ArrayLike) -> FloatArray:
+    """(..., 4) quaternions scaled to unit length (any order); ValueError if one is ~zero."""
+    q = np.asarray(quat, dtype=np.float64)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    if not np.all(norm > _MIN_QUAT_NORM):
+        raise ValueError("zero-length quaternion")
+    return np.asarray(q / norm, dtype=np.float64)
+
+
+def matrix_from_nine(values: ArrayLike, *, column_major: bool) -> FloatArray:
+    """(..., 9) matrix elements to (..., 3, 3) matrices M[row, col].
+
+    ``column_major=True`` is QTM RT's 6D layout: the floats are M00, M10, M20, M01, ….
+    """
+    v = np.asarray(values, dtype=np.float64)
+    m = v.reshape(*v.shape[:-1], 3, 3)
+    return np.swapaxes(m, -1, -2) if column_major else m
+
+
+def quat_from_matrix(matrix: ArrayLike) -> FloatArray:
+    """(..., 3, 3) rotation matrices (body → world) to (..., 4) unit quaternions xyzw, w ≥ 0."""
+    m = np.asarray(matrix, dtype=np.float64)
+    q = Rotation.from_matrix(m.reshape(-1, 3, 3)).as_quat(canonical=True)
+    return np.asarray(q, dtype=np.float64).reshape(*m.shape[:-2], 4)
+
+
+def matrix_from_quat(quat_xyzw: ArrayLike) -> FloatArray:
+    """(..., 4) quaternions x, y, z, w (normalised first) to (..., 3, 3) rotation matrices."""
+    q = np.asarray(quat_xyzw, dtype=np.float64)
+    m = Rotation.from_quat(q.reshape(-1, 4)).as_matrix()
+    return np.asarray(m, dtype=np.float64).reshape(*q.shape[:-1], 3, 3)
+
+
+def yaw_rad(quat_xyzw: ArrayLike) -> FloatArray:
+    """Heading of the body x axis seen from above, (...,), radians CCW from +x, in [−π, π).
+
+    The Z-Y-X Euler yaw, atan2(2(wz + xy), 1 − 2(y² + z²)), defined even at ±90° pitch.
+    """
+    q = normalise_quat(quat_xyzw)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    angle = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return np.asarray((angle + np.pi) % (2.0 * np.pi) - np.pi, dtype=np.float64)
+
+
+def quat_from_yaw(yaw: ArrayLike) -> FloatArray:
+    """(..., 4) quaternions x, y, z, w of a pure rotation by ``yaw`` radians about +z."""
+    half = 0.5 * np.asarray(yaw, dtype=np.float64)
+    zeros = np.zeros_like(half)
+    return np.stack((zeros, zeros, np.sin(half), np.cos(half)), axis=-1)
+
+
+def _rz(angle_rad: float) -> FloatArray:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+# --- poses -----------------------------------------------------------------------------------
+
+class InvalidPose(ValueError):
+    """A raw pose that is not one: NaN or inf somewhere, or an orientation that is no rotation."""
+
+
+@dataclass(frozen=True, eq=False)
+class Pose:
+    """One body's pose in the arena frame (right-handed, Z up, metres).
+
+    ``position_m`` (3,); ``quaternion_xyzw`` (4,) unit, body → arena, canonical (w ≥ 0). Both are
+    read-only float64 copies; construction rejects NaN, inf and zero quaternions.
+    """
+
+    position_m: FloatArray
+    quaternion_xyzw: FloatArray
+
+    def __post_init__(self) -> None:
+        p = np.array(self.position_m, dtype=np.float64).reshape(-1)
+        q = np.array(self.quaternion_xyzw, dtype=np.float64).reshape(-1)
+        if p.shape != (3,) or q.shape != (4,):
+            raise InvalidPose(f"a pose is a (3,) position and a (4,) quaternion, got {p.shape}, "
+                              f"{q.shape}")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+            raise InvalidPose("non-finite pose")
+        norm = float(np.linalg.norm(q))
+        if norm < _MIN_QUAT_NORM:
+            raise InvalidPose("zero-length quaternion")
+        q = q / norm
+        if q[3] < 0.0:
+            q = -q
+        p.setflags(write=False)
+        q.setflags(write=False)
+        object.__setattr__(self, "position_m", p)
+        object.__setattr__(self, "quaternion_xyzw", q)
+
+    @classmethod
+    def at(cls, x_m: float, y_m: float, z_m: float, yaw: float = 0.0) -> Pose:
+        """A level body at (x, y, z) metres, heading ``yaw`` radians CCW from +x."""
+        return cls(np.array([x_m, y_m, z_m]), quat_from_yaw(yaw))
+
+    @property
+    def yaw_rad(self) -> float:
+        """Heading, radians CCW from arena +x, in [−π, π)."""
+        return float(yaw_rad(self.quaternion_xyzw))
+
+    @property
+    def rotation_matrix(self) -> FloatArray:
+        """(3, 3) body → arena."""
+        return matrix_from_quat(self.quaternion_xyzw)
+
+    def extpose(self) -> tuple[float, float, float, float, float, float, float]:
+        """(x, y, z, qx, qy, qz, qw): the arguments of cflib ``send_extpose``."""
+        x, y, z = (float(v) for v in self.position_m)
+        qx, qy, qz, qw = (float(v) for v in self.quaternion_xyzw)
+        return (x, y, z, qx, qy, qz, qw)
+
+    def isclose(self, other: Pose, atol_m: float = 1e-9, atol_rad: float = 1e-9) -> bool:
+        """Same position within ``atol_m``, same rotation within ``atol_rad`` (either sign of q)."""
+        if not np.allclose(self.position_m, other.position_m, rtol=0.0, atol=atol_m):
+            return False
+        dot = min(1.0, abs(float(np.dot(self.quaternion_xyzw, other.quaternion_xyzw))))
+        return 2.0 * float(np.arccos(dot)) <= atol_rad
+
+
+@dataclass(frozen=True, eq=False)
+class ArenaPoses:
+    """Many bodies' poses in the arena frame, one row each: the vectorised ``Pose``.
+
+    ``positions_m`` (N, 3); ``quaternions_xyzw`` (N, 4) unit, canonical; ``valid`` (N,) bool. An
+    invalid row (NaN/inf input, or an orientation that is no rotation) holds NaN.
+    """
+
+    positions_m: FloatArray
+    quaternions_xyzw: FloatArray
+    valid: BoolArray
+
+    def __len__(self) -> int:
+        return int(self.valid.shape[0])
+
+    def pose(self, index: int) -> Pose:
+        """Row ``index`` as a Pose; InvalidPose if that row is invalid."""
+        if not self.valid[index]:
+            raise InvalidPose(f"row {index} is not a valid pose")
+        return Pose(self.positions_m[index], self.quaternions_xyzw[index])
+
+
+@dataclass(frozen=True)
+class _Transform:
+    """The composed conversion of one (convention, origin) pair."""
+
+    position: FloatArray  # s · Rz(−yaw) · A
+    offset: FloatArray  # Rz(−yaw) · offset
+    world: FloatArray  # Rz(−yaw) · A (left factor on orientations)
+    body: FloatArray  # Aᵀ (right factor on orientations)
+
+
+@lru_cache(maxsize=64)
+def _transform(convention: FrameConvention, origin: MocapOrigin) -> _Transform:
+    a = convention.axes_matrix
+    rz_inv = _rz(-np.deg2rad(origin.yaw_deg))
+    world = rz_inv @ a
+    offset = rz_inv @ np.asarray(origin.offset_m, dtype=np.float64)
+    position = convention.scale_to_m * world
+    for m in (world, a, offset, position):
+        m.setflags(write=False)  # shared through the cache
+    return _Transform(position=position, offset=offset, world=world, body=a.T)
+
+
+def _source_matrices(raw: FloatArray, rotation: RotationInput) -> tuple[FloatArray, BoolArray]:
+    """(N, k) raw orientations → (N, 3, 3) matrices (identity where invalid) and a validity mask."""
+    n = raw.shape[0]
+    mats = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    finite = np.all(np.isfinite(raw), axis=1)
+    if rotation in ("quat_xyzw", "quat_wxyz"):
+        q = raw.reshape(n, 4)
+        if rotation == "quat_wxyz":
+            q = xyzw_from_wxyz(q)
+        ok = finite.copy()
+        ok[finite] = np.linalg.norm(q[finite], axis=1) > _MIN_QUAT_NORM
+        if ok.any():
+            mats[ok] = matrix_from_quat(q[ok])
+        return mats, ok
+    m = matrix_from_nine(raw.reshape(n, 9), column_major=rotation == "matrix_colmajor")
+    ok = finite.copy()
+    if finite.any():
+        mf = m[finite]
+        err = np.abs(mf @ np.swapaxes(mf, 1, 2) - np.eye(3)).max(axis=(1, 2))
+        ok[finite] = (err < _ORTHONORMAL_TOL) & (np.linalg.det(mf) > 0.0)
+        mats[ok] = m[ok]
+    return mats, ok
+
+
+def to_arena_many(raw_positions: ArrayLike, raw_orientations: ArrayLike,
+                  convention: FrameConvention, origin: MocapOrigin = NO_OFFSET) -> ArenaPoses:
+    """Convert N raw poses, as the system delivers them, to the arena frame.
+
+    ``raw_positions`` (N, 3) in the source's units and axes; ``raw_orientations`` (N, 4) quaternions
+    in the convention's order or (N, 9) matrix elements in its layout ((N, 3, 3) is taken as
+    M[row, col]). Invalid values (NaN, inf, no rotation) give a NaN row with ``valid`` False
+    rather than an exception; wrong shapes raise ValueError.
+    """
+    p = np.asarray(raw_positions, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(raw_orientations, dtype=np.float64)
+    n = p.shape[0]
+    if r.shape[-2:] == (3, 3) and convention.rotation.startswith("matrix"):
+        r = r.reshape(n, 3, 3)
+        if convention.rotation == "matrix_colmajor":
+            r = np.swapaxes(r, 1, 2)  # back to the stream's column-major order
+        r = r.reshape(n, 9)
+    width = 4 if convention.rotation.startswith("quat") else 9
+    r = r.reshape(n, width)
+    t = _transform(convention, origin)
+    mats, ok = _source_matrices(r, convention.rotation)
+    ok &= np.all(np.isfinite(p), axis=1)
+    positions = np.where(ok[:, np.newaxis], p, 0.0) @ t.position.T - t.offset
+    quats = np.full((n, 4), np.nan)
+    if ok.any():
+        quats[ok] = quat_from_matrix(t.world @ mats[ok] @ t.body)
+    positions[~ok] = np.nan
+    for arr in (positions, quats, ok):
+        arr.setflags(write=False)
+    return ArenaPoses(positions_m=positions, quaternions_xyzw=quats, valid=ok)
+
+
+def to_arena(raw_position: ArrayLike, raw_orientation: ArrayLike, convention: FrameConvention,
+             origin: MocapOrigin = NO_OFFSET) -> Pose:
+    """Convert one raw pose to the arena frame; InvalidPose if it is not a pose (NaN, inf, …)."""
+    poses = to_arena_many(np.asarray(raw_position, dtype=np.float64).reshape(1, 3),
+                          np.asarray(raw_orientation, dtype=np.float64)[np.newaxis],
+                          convention, origin)
+    return poses.pose(0)
+
+
+def from_arena_many(positions_m: ArrayLike, quaternions_xyzw: ArrayLike,
+                    convention: FrameConvention,
+                    origin: MocapOrigin = NO_OFFSET) -> tuple[FloatArray, FloatArray]:
+    """The inverse of ``to_arena_many``: arena poses as the system would stream them.
+
+    Returns (N, 3) raw positions (source units and axes) and (N, 4) quaternions in the convention's
+    order or (N, 9) matrix elements in its layout. For test servers and fakes.
+    """
+    p = np.asarray(positions_m, dtype=np.float64).reshape(-1, 3)
+    q = np.asarray(quaternions_xyzw, dtype=np.float64).reshape(-1, 4)
+    t = _transform(convention, origin)
+    raw_p = (p + t.offset) @ np.linalg.inv(t.position).T
+    raw_m = t.world.T @ matrix_from_quat(q) @ convention.axes_matrix  # world⁻¹ · R · body⁻¹
+    if convention.rotation == "matrix_rowmajor":
+        return raw_p, raw_m.reshape(-1, 9)
+    if convention.rotation == "matrix_colmajor":
+        return raw_p, np.swapaxes(raw_m, 1, 2).reshape(-1, 9)
+    raw_q = quat_from_matrix(raw_m)
+    return raw_p, (wxyz_from_xyzw(raw_q) if convention.rotation == "quat_wxyz" else raw_q)
+
+
+def mocap_to_arena_points(points_m: ArrayLike, origin: MocapOrigin) -> FloatArray:
+    """(N, 3) points in the metric Z-up mocap frame to the arena frame: Rz(−yaw) · (p − offset)."""
+    p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    rz_inv = _rz(-np.deg2rad(origin.yaw_deg))
+    return np.asarray((p - np.asarray(origin.offset_m)) @ rz_inv.T, dtype=np.float64)
+
+
+def arena_to_mocap_points(points_m: ArrayLike, origin: MocapOrigin) -> FloatArray:
+    """(N, 3) arena points to the metric Z-up mocap frame: offset + Rz(yaw) · p."""
+    p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+    rz = _rz(np.deg2rad(origin.yaw_deg))
+    return np.asarray(p @ rz.T + np.asarray(origin.offset_m), dtype=np.float64)
