@@ -3,7 +3,8 @@
     CfswarmError            root: the CLI prints its message as one line, never a traceback
     ├── ConfigError         an invalid fleet file; holds every problem found (file, line, key path)
     ├── FieldError          a scalar field file that is missing, unreadable or malformed
-    └── UsageError          a bad command-line flag or value
+    ├── UsageError          a bad command-line flag or value
+    └── MocapError          a mocap system that cannot be reached or streams nothing usable
 """
 
 from __future__ import annotations
@@ -56,3 +57,10 @@ class UsageError(CfswarmError):
     def __init__(self, message: str, prog: str = "cfswarm") -> None:
         self.prog = prog
         super().__init__(message)
+
+
+class MocapError(CfswarmError):
+    """A pose source cannot be opened or has stopped for good; the message names the system and
+    its address (``qualisys 192.168.1.20:22223: connection refused``)."""
+
+    exit_code = 3

@@ -90,13 +90,49 @@ def check_battery(doc: YamlDocument, path: KeyPath, warning_v: Any, critical_v: 
                         f"critical_v {critical_v} V must be below warning_v {warning_v} V")]
 
 
+# The options of cfswarm's own sources (the other types pass theirs to the client library):
+# name -> (type, check, what it must be).
+_OWN_SOURCE_OPTIONS: dict[str, dict[str, tuple[type | tuple[type, ...], Any, str]]] = {
+    "mock": {
+        "rate_hz": ((int, float), lambda v: 0 < v <= 1000, "a rate in Hz, > 0 and ≤ 1000"),
+        "noise_m": ((int, float), lambda v: 0 <= v <= 1, "a position noise std in m, 0 to 1"),
+        "latency_s": ((int, float), lambda v: 0 <= v <= 1, "a latency in s, 0 to 1"),
+        "dropout": ((int, float), lambda v: 0 <= v < 1, "a probability, ≥ 0 and < 1"),
+    },
+    "replay": {
+        "file": (str, lambda v: bool(v), "the path of a recorded .mcap file"),
+        "speed": ((int, float), lambda v: v >= 0, "a replay speed ≥ 0 (0: as fast as possible)"),
+    },
+}
+
+
 def check_mocap(doc: YamlDocument, mocap: Any) -> list[ConfigProblem]:
-    if not valid(mocap) or not valid(mocap.type) or mocap.type not in NETWORK_MOCAP_TYPES:
+    if not valid(mocap) or not valid(mocap.type):
         return []
-    if mocap.host is not None:
-        return []
-    return [doc.problem(("mocap", "host"), f"missing: mocap type {mocap.type!r} needs the host "
-                                           "name or IP address of the mocap server")]
+    out = []
+    if mocap.type in NETWORK_MOCAP_TYPES and mocap.host is None:
+        out.append(doc.problem(("mocap", "host"), f"missing: mocap type {mocap.type!r} needs the "
+                                                  "host name or IP address of the mocap server"))
+    if valid(mocap.up_axis) and mocap.up_axis == "y" and mocap.type in ("qualisys", "mock",
+                                                                        "replay"):
+        out.append(doc.problem(("mocap", "up_axis"), f"mocap type {mocap.type!r} always streams "
+                                                     "Z-up; remove up_axis or set it to z"))
+    own = _OWN_SOURCE_OPTIONS.get(mocap.type)
+    if own is not None and valid(mocap.options):
+        for key, value in mocap.options.items():
+            if key not in own:
+                out.append(doc.problem(("mocap", "options", key),
+                                       f"unknown option for mocap type {mocap.type!r}; known: "
+                                       f"{', '.join(own)}"))
+                continue
+            kind, ok, what = own[key]
+            if isinstance(value, bool) or not isinstance(value, kind) or not ok(value):
+                out.append(doc.problem(("mocap", "options", key), f"must be {what}, got "
+                                                                  f"{value!r}"))
+        if mocap.type == "replay" and "file" not in mocap.options:
+            out.append(doc.problem(("mocap", "options"), "missing: mocap type 'replay' needs "
+                                                         "options.file, the recording to replay"))
+    return out
 
 
 def check_unique(doc: YamlDocument, drones: Sequence[DroneEntry]) -> list[ConfigProblem]:

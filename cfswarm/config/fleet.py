@@ -76,6 +76,8 @@ class RadioConfig:
     """Rate of telemetry log packets from each drone."""
     extpos_mode: ExtposMode
     """``auto`` lets the radio plan choose unicast or packed broadcast per dongle."""
+    extpose: bool = False
+    """Send orientation too (cflib ``send_extpose``, unicast only); off by default."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +99,10 @@ class MocapConfig:
     options: Mapping[str, Any]
     """Passed unchanged to the mocap client library (read-only)."""
     origin: MocapOrigin
+    up_axis: Literal["y", "z"] | None = None
+    """The up axis the system streams, when it is not the type's usual one (Motive set to Z-up)."""
+    max_speed_m_s: float = 3.0
+    """A body that moves faster than this between two frames is a glitch: not tracked."""
 
 
 @dataclass(frozen=True)

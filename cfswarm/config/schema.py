@@ -72,6 +72,8 @@ class MocapSection(Section):
     host: NonEmpty | None = None
     port: Annotated[int, Field(ge=1, le=65535)] | None = None
     options: dict[str, Any] = Field(default_factory=dict)
+    up_axis: Literal["y", "z"] | None = None
+    max_speed_m_s: Annotated[float, Field(gt=0.0, le=20.0)] = 3.0
     origin: OriginSection = OriginSection()
 
 
@@ -79,6 +81,7 @@ class RadioSection(Section):
     extpos_rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 50.0
     telemetry_rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 10.0
     extpos_mode: ExtposMode = "auto"
+    extpose: bool = False
 
 
 class GeofenceSection(Section):

@@ -17,6 +17,7 @@ A conversion has three steps, applied in this order (``docs/mocap-frames.md``):
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
@@ -174,9 +175,24 @@ _DEFAULT_FOR_TYPE: Mapping[str, FrameConvention] = MappingProxyType({
 })
 
 
-def convention_for(mocap_type: MocapType) -> FrameConvention:
-    """The default convention of a fleet.yaml ``mocap.type`` (its source's native frame)."""
-    return _DEFAULT_FOR_TYPE[mocap_type]
+def convention_for(mocap_type: MocapType, up_axis: UpAxis | None = None) -> FrameConvention:
+    """The convention of a fleet.yaml ``mocap.type`` (its source's native frame).
+
+    ``up_axis`` (fleet.yaml ``mocap.up_axis``) names the axis the system streams as up when it is
+    not the type's usual one, e.g. Motive with its streaming "Up Axis" set to Z: the type's
+    convention with the axes swap removed or added (only for the quaternion-streaming types).
+    """
+    base = _DEFAULT_FOR_TYPE[mocap_type]
+    if up_axis is None or up_axis == base.up_axis:
+        return base
+    if mocap_type == "optitrack":
+        return MOTIONCAPTURE_OPTITRACK_ZUP if up_axis == "z" else MOTIONCAPTURE_OPTITRACK
+    if mocap_type in ("mock", "replay") or not base.rotation.startswith("quat"):
+        raise ValueError(f"mocap type {mocap_type!r} streams Z-up; mocap.up_axis cannot change it")
+    return dataclasses.replace(
+        base, name=f"{base.name}-{up_axis}up", up_axis=up_axis,
+        axes=_Y_UP_TO_Z_UP if up_axis == "y" else _IDENTITY,
+        source=f"{base.source} With fleet.yaml mocap.up_axis: {up_axis}.")
 
 
 # --- quaternion and matrix helpers -----------------------------------------------------------

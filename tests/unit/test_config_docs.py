@@ -66,7 +66,8 @@ def test_documented_defaults_match_the_schema() -> None:
             if line.startswith("| `")}
     defaults = _defaults(FleetSection)
     assert defaults["radio.extpos_rate_hz"] == 50.0 and defaults["field.prefer"] == "low"
-    shown = {path: f"`{value:g}`" if isinstance(value, float) else f"`{value}`"
+    shown = {path: (f"`{str(value).lower()}`" if isinstance(value, bool)  # YAML spelling
+                    else f"`{value:g}`" if isinstance(value, float) else f"`{value}`")
              for path, value in defaults.items()}
     wrong = {path: text for path, text in shown.items() if text not in rows[f"`{path}`"]}
     assert wrong == {}

@@ -126,7 +126,8 @@ def test_name_defaults_to_the_file_name(folder: Path) -> None:
 
 
 def test_resolved_objects_are_frozen(folder: Path) -> None:
-    fleet = load(folder, edit(BASE, "  type: mock\n", "  type: mock\n  options: {a: [1, 2]}\n"))
+    fleet = load(folder, edit(BASE, "  type: mock\n",
+                              "  type: vicon\n  host: h\n  options: {a: [1, 2]}\n"))
     with pytest.raises(dataclasses.FrozenInstanceError):
         fleet.name = "other"  # type: ignore[misc]
     drone: DroneConfig = fleet.drones[0]
@@ -440,3 +441,19 @@ def test_unreadable_paths(tmp_path: Path, name: str, says: str) -> None:
 def test_parse_fleet_takes_text(folder: Path) -> None:
     fleet = parse_fleet(BASE, folder / "virtual.yaml")
     assert fleet.name == "test" and fleet.path == folder / "virtual.yaml"
+
+
+def test_own_source_options_are_checked_by_name_and_value(folder: Path) -> None:
+    text = edit(BASE, "  type: mock\n",
+                "  type: mock\n  up_axis: y\n  options: {rate_hz: 0, noise: 1, dropout: 0.1}\n")
+    with pytest.raises(ConfigError) as err:
+        load(folder, text)
+    keys = sorted(p.key_path for p in err.value.problems)
+    assert keys == ["mocap.options.noise", "mocap.options.rate_hz", "mocap.up_axis"]
+
+
+def test_replay_needs_a_file(folder: Path) -> None:
+    with pytest.raises(ConfigError) as err:
+        load(folder, edit(BASE, "  type: mock\n", "  type: replay\n  options: {speed: 2}\n"))
+    assert [p.key_path for p in err.value.problems] == ["mocap.options"]
+    assert "options.file" in str(err.value)
