@@ -3,7 +3,8 @@
 A :class:`PoseSource` delivers :class:`MocapFrame` objects, one per frame of the system, already
 converted to the arena frame (:func:`cfswarm.mocap.frames.to_arena_many`, the one place that
 converts). Each frame is stamped on arrival with the source's monotonic
-:class:`~cfswarm.clock.Clock` and keeps the system's own frame number and timestamp where it has one.
+:class:`~cfswarm.clock.Clock` and keeps the system's own frame number and timestamp where it
+has one.
 
 Sources run their client on a thread of their own (or an asyncio loop on one) and queue frames;
 ``next_frame`` takes the oldest, waiting at most ``timeout_s``. A source never raises out of
