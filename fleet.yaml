@@ -57,6 +57,14 @@ safety:
 recording:
   folder: flights
 
+# How the ground station measures each drone's neighbours for its local view. All zero by
+# default: the views carry the mocap's own precision. Add noise to try the method with a sensor's.
+sensing:
+  range_noise_std_m: 0.0      # Gaussian noise on each neighbour's range
+  bearing_noise_std_deg: 0.0  # Gaussian noise on each neighbour's bearing
+  # max_neighbours: 6         # keep only the nearest k neighbours in each view (default: all)
+  seed: 0
+
 # The particle simulator (`cfswarm sim`); flights ignore this section.
 sim:
   # agents: 6           # default: the number of drones below

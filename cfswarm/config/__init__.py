@@ -18,6 +18,7 @@ from cfswarm.config.fleet import (
     RadioConfig,
     RecordingConfig,
     SafetyConfig,
+    SensingConfig,
     SimConfig,
 )
 from cfswarm.config.loader import load_fleet, parse_fleet
@@ -34,6 +35,7 @@ __all__ = [
     "RadioConfig",
     "RecordingConfig",
     "SafetyConfig",
+    "SensingConfig",
     "SimConfig",
     "load_fleet",
     "parse_fleet",

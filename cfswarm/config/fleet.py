@@ -134,6 +134,20 @@ class RecordingConfig:
 
 
 @dataclass(frozen=True)
+class SensingConfig:
+    """How the ground station measures neighbours for the local views (``sensing:``)."""
+
+    range_noise_std_m: float = 0.0
+    """Gaussian noise on each measured neighbour range, metres."""
+    bearing_noise_std_deg: float = 0.0
+    """Gaussian noise on each measured neighbour bearing, degrees."""
+    max_neighbours: int | None = None
+    """Keep only the nearest k neighbours in each view (None: all within sensing range)."""
+    seed: int = 0
+    """Seed of the field-sensing and neighbour-measurement noise of flights."""
+
+
+@dataclass(frozen=True)
 class SimConfig:
     agents: int
     duration_s: float
@@ -163,6 +177,7 @@ class FleetConfig:
     safety: SafetyConfig
     recording: RecordingConfig
     sim: SimConfig
+    sensing: SensingConfig = SensingConfig()
 
     def drone(self, name: str) -> DroneConfig:
         """The drone called ``name``; KeyError if there is none."""

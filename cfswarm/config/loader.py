@@ -26,6 +26,7 @@ from cfswarm.config.fleet import (
     RadioConfig,
     RecordingConfig,
     SafetyConfig,
+    SensingConfig,
     SimConfig,
 )
 from cfswarm.config.schema import FleetSection
@@ -225,6 +226,10 @@ def _build(path: Path, text: str, fleet: Any, drones: list[DroneEntry],
         sim=SimConfig(agents=sim.agents if sim.agents is not None else len(drone_configs),
                       duration_s=sim.duration_s, collision_distance_m=sim.collision_distance_m,
                       seed=sim.seed),
+        sensing=SensingConfig(range_noise_std_m=fleet.sensing.range_noise_std_m,
+                              bearing_noise_std_deg=fleet.sensing.bearing_noise_std_deg,
+                              max_neighbours=fleet.sensing.max_neighbours,
+                              seed=fleet.sensing.seed),
     )
 
 

@@ -112,6 +112,13 @@ class RecordingSection(Section):
     folder: NonEmpty = "flights"
 
 
+class SensingSection(Section):
+    range_noise_std_m: Annotated[float, Field(ge=0.0, le=1.0)] = 0.0
+    bearing_noise_std_deg: Annotated[float, Field(ge=0.0, le=90.0)] = 0.0
+    max_neighbours: Annotated[int, Field(ge=0)] | None = None
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
 class SimSection(Section):
     agents: Annotated[int, Field(ge=1)] | None = None
     duration_s: Annotated[float, Field(gt=0.0)] = 270.0
@@ -164,6 +171,7 @@ class FleetSection(Section):
     radio: RadioSection = RadioSection()
     safety: SafetySection = SafetySection()
     recording: RecordingSection = RecordingSection()
+    sensing: SensingSection = SensingSection()
     sim: SimSection = SimSection()
     defaults: DefaultsSection = DefaultsSection()
     drones: Annotated[tuple[DroneSection, ...], Field(min_length=1)]
