@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import collections
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Protocol, Self
@@ -138,6 +139,7 @@ class QueuedSource:
         self._stats = SourceStats()
         self._queue: collections.deque[MocapFrame] = collections.deque(maxlen=queue_frames)
         self._ready = threading.Condition()
+        self._handler: Callable[[MocapFrame], None] | None = None
 
     @property
     def description(self) -> str:
@@ -153,8 +155,22 @@ class QueuedSource:
     def close(self) -> None:
         raise NotImplementedError
 
+    def set_handler(self, handler: Callable[[MocapFrame], None] | None) -> None:
+        """Hand every frame to ``handler`` in the source's own thread, instead of queueing it.
+
+        For the pose bridge: it saves the wake-up of a consumer thread per frame (late on a
+        shared VM). The handler must be quick and must not raise; ``next_frame`` then stays empty.
+        """
+        self._handler = handler
+
     def _push(self, frame: MocapFrame) -> None:
-        """Queue one frame (called from the source's thread)."""
+        """Queue one frame, or hand it to the handler (called from the source's thread)."""
+        handler = self._handler
+        if handler is not None:
+            with self._stats.lock:
+                self._stats.frames += 1
+            handler(frame)
+            return
         with self._ready:
             if len(self._queue) == self._queue.maxlen:
                 with self._stats.lock:
