@@ -141,6 +141,8 @@ class Tracker:
         self._has_ref = np.zeros(n, dtype=bool)
         self._last_t: int | None = None
         self._rows = np.arange(n)
+        self._last_layout: tuple[tuple[str, ...], NDArray[np.intp], NDArray[np.int64],
+                                 tuple[str, ...]] | None = None
         self.counts = TrackingCounts(drones=self.drones,
                                      by_status=np.zeros((n, len(TrackStatus)), dtype=np.int64))
 
@@ -170,16 +172,7 @@ class Tracker:
             self.counts.clock_resets += 1
         self._last_t = t_ns
         n = len(self.drones)
-        row = np.full(n, -1, dtype=np.intp)
-        seen = np.zeros(n, dtype=np.int64)
-        unknown: list[str] = []
-        for k, name in enumerate(names):
-            i = self._index.get(name)
-            if i is None:
-                unknown.append(name)
-                continue
-            row[i] = k
-            seen[i] += 1
+        row, seen, unknown = self._layout(names)
 
         status = np.full(n, TrackStatus.MISSING, dtype=np.int8)
         present = seen > 0
@@ -214,6 +207,31 @@ class Tracker:
             arr.setflags(write=False)
         return TrackedFrame(t_ns=t_ns, drones=self.drones, status=status, positions_m=positions,
                             quaternions_xyzw=quats, unknown_bodies=tuple(unknown))
+
+    def _layout(self, names: Sequence[str]) -> tuple[NDArray[np.intp], NDArray[np.int64],
+                                                      list[str]]:
+        """For the body names of a frame: the frame row of each drone (−1: absent), how often
+        each drone's body appears, and the unknown names. A system sends the same names in the
+        same order frame after frame, so the last layout is kept and reused."""
+        key = tuple(names)
+        cached = self._last_layout
+        if cached is not None and cached[0] == key:
+            return cached[1], cached[2], list(cached[3])
+        n = len(self.drones)
+        row = np.full(n, -1, dtype=np.intp)
+        seen = np.zeros(n, dtype=np.int64)
+        unknown: list[str] = []
+        for k, name in enumerate(key):
+            i = self._index.get(name)
+            if i is None:
+                unknown.append(name)
+                continue
+            row[i] = k
+            seen[i] += 1
+        for arr in (row, seen):
+            arr.setflags(write=False)
+        self._last_layout = (key, row, seen, tuple(unknown))
+        return row, seen, unknown
 
     def update_poses(self, t_ns: int, bodies: Mapping[str, Pose]) -> TrackedFrame:
         """``update`` for bodies already converted one by one (name → arena Pose)."""

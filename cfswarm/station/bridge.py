@@ -122,7 +122,6 @@ class PoseBridge:
         self._received = np.zeros(n, dtype=np.int64)
         self._tracked = np.zeros(n, dtype=np.int64)
         self._last_status = np.full(n, TrackStatus.MISSING, dtype=np.int8)
-        self._body_index = {body: self._index[drone] for body, drone in bodies.items()}
         self._frames = 0
         self._arrivals: deque[int] = deque()
         self._rate_window_ns = round(rate_window_s * 1e9)
@@ -156,10 +155,7 @@ class PoseBridge:
             self._arrivals.append(t_ns)
             while self._arrivals and self._arrivals[0] < t_ns - self._rate_window_ns:
                 self._arrivals.popleft()
-            for body in frame.bodies:
-                i = self._body_index.get(body)
-                if i is not None:
-                    self._received[i] += 1
+            self._received[tracked.status != TrackStatus.MISSING] += 1
             self._tracked[good] += 1
             self._last_tracked_ns[good] = t_ns
             self._ever_tracked |= good
