@@ -4,7 +4,9 @@
     ├── ConfigError         an invalid fleet file; holds every problem found (file, line, key path)
     ├── FieldError          a scalar field file that is missing, unreadable or malformed
     ├── UsageError          a bad command-line flag or value
-    └── MocapError          a mocap system that cannot be reached or streams nothing usable
+    ├── MocapError          a mocap system that cannot be reached or streams nothing usable
+    └── ForwardingError     positions cannot be forwarded as the fleet asks (a missing link or
+                            broadcaster, clashing packed-broadcast ids)
 """
 
 from __future__ import annotations
@@ -64,3 +66,10 @@ class MocapError(CfswarmError):
     its address (``qualisys 192.168.1.20:22223: connection refused``)."""
 
     exit_code = 3
+
+
+class ForwardingError(CfswarmError):
+    """The position forwarder cannot be built for a fleet: a missing link or broadcaster, or
+    two drones that would share one packed-broadcast id; the message names the drone and URI."""
+
+    exit_code = 2
