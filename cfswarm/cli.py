@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cfswarm.commands.sweep",
     "cfswarm.commands.field",
     "cfswarm.commands.mock_server",
+    "cfswarm.commands.mocap",
 )
 
 

@@ -5,8 +5,10 @@
     ├── FieldError          a scalar field file that is missing, unreadable or malformed
     ├── UsageError          a bad command-line flag or value
     ├── MocapError          a mocap system that cannot be reached or streams nothing usable
-    └── ForwardingError     positions cannot be forwarded as the fleet asks (a missing link or
-                            broadcaster, clashing packed-broadcast ids)
+    ├── ForwardingError     positions cannot be forwarded as the fleet asks (a missing link or
+    │                       broadcaster, clashing packed-broadcast ids)
+    └── RecordingError      a recording that is missing, empty, not MCAP, truncated or not
+                            cfswarm's
 """
 
 from __future__ import annotations
@@ -71,5 +73,15 @@ class MocapError(CfswarmError):
 class ForwardingError(CfswarmError):
     """The position forwarder cannot be built for a fleet: a missing link or broadcaster, or
     two drones that would share one packed-broadcast id; the message names the drone and URI."""
+
+    exit_code = 2
+
+
+class RecordingError(CfswarmError):
+    """A recording cannot be read or written: missing, empty, not MCAP, truncated, not cfswarm's.
+
+    The message names the file and, for a truncated or unfinished file, says to run
+    ``cfswarm recover IN OUT``.
+    """
 
     exit_code = 2

@@ -1,0 +1,298 @@
+"""``cfswarm mocap probe``: connect to the motion-capture system and show what it sees.
+
+    cfswarm mocap probe fleet.yaml                       # the fleet's mocap section, live table
+    cfswarm mocap probe --type qualisys --host 127.0.0.1 --frames 200 --json
+
+Without ``--json`` it shows a live table of the bodies (rate, tracked share, pose in the arena
+frame, which drone of the fleet each one tracks) and ends with the source's counters. With
+``--json`` it prints one JSON object per frame on stdout, in the Crazyflie frame (metres, Z up,
+quaternions x, y, z, w): ``{"t": s, "frame": n, "bodies": {"cf1": {"pos": [x, y, z],
+"quat": [x, y, z, w], "tracked": true}}}``; ``t`` is the arrival time in seconds since the probe
+connected, and a body that is not tracked has ``"pos": null, "quat": null``. Ctrl-C ends it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import sys
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, TextIO
+
+from rich.console import Console
+from rich.live import Live
+from rich.table import Table
+
+from cfswarm.clock import RealClock
+from cfswarm.commands._args import positive_float, positive_int
+from cfswarm.config import FleetConfig, MocapConfig, load_fleet
+from cfswarm.config.fleet import MocapType
+from cfswarm.errors import MocapError, UsageError
+from cfswarm.mocap.frames import NO_OFFSET, Pose, yaw_rad
+from cfswarm.mocap.source import MocapFrame, PoseSource
+from cfswarm.mocap.sources import QTM_RT_PORT, Truth, open_source
+from cfswarm.mocap.tracking import Tracker, TrackingSettings, TrackStatus
+
+NAME = "mocap"
+HELP = "motion capture: probe the system the fleet (or the flags) names"
+PROG = f"cfswarm {NAME} probe"
+TYPES = ("qualisys", "vicon", "optitrack", "vrpn", "mock", "replay")
+NETWORK_TYPES = ("qualisys", "vicon", "optitrack", "vrpn")
+_REFRESH_S = 0.25
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="mocap_command", metavar="SUBCOMMAND",
+                                parser_class=type(parser))
+    sub.required = True
+    probe = sub.add_parser("probe", help="connect, list the bodies with their rate and pose",
+                           description=__doc__.split("\n\n")[0] if __doc__ else None)
+    probe.add_argument("fleet", type=Path, nargs="?", metavar="FLEET",
+                       help="fleet file whose mocap section to use (optional with --type)")
+    probe.add_argument("--type", choices=TYPES, help="mocap type (default: the fleet's)")
+    probe.add_argument("--host", help="mocap server host name or address (default: the fleet's)")
+    probe.add_argument("--port", type=positive_int, metavar="P",
+                       help=f"server port (default: the fleet's, or the type's: {QTM_RT_PORT} for "
+                       "qualisys)")
+    probe.add_argument("--option", action="append", default=[], metavar="KEY=VALUE",
+                       help="a mocap option (repeatable), as fleet.yaml mocap.options")
+    probe.add_argument("--frames", type=positive_int, metavar="N",
+                       help="stop after N frames (default: run until Ctrl-C)")
+    probe.add_argument("--timeout", type=positive_float, default=5.0, metavar="S",
+                       help="give up when no frame arrives for S seconds (default 5)")
+    probe.add_argument("--json", action="store_true",
+                       help="one JSON object per frame on stdout instead of the table")
+
+
+def run(args: argparse.Namespace) -> int:
+    fleet = load_fleet(args.fleet) if args.fleet is not None else None
+    mocap = _mocap_config(args, fleet)
+    clock = RealClock()
+    with contextlib.ExitStack() as stack:
+        truth = stack.enter_context(_mock_truth(fleet)) if mocap.type == "mock" else None
+        source = open_source(mocap, clock=clock,
+                             fleet_folder=fleet.path.parent if fleet else Path.cwd(),
+                             truth=truth, seed=fleet.sensing.seed if fleet else 0)
+        probe = _Probe(fleet, start_ns=clock.now_ns())
+        source.open()
+        stack.callback(source.close)
+        try:
+            if args.json:
+                _stream_json(source, probe, args.frames, args.timeout, sys.stdout)
+            else:
+                _live_table(source, probe, args.frames, args.timeout)
+        except KeyboardInterrupt:
+            pass  # Ctrl-C is how a probe ends
+        if not args.json:
+            _print_summary(source, probe)
+    return 0
+
+
+# --- configuration ----------------------------------------------------------------------------
+
+def _mocap_config(args: argparse.Namespace, fleet: FleetConfig | None) -> MocapConfig:
+    if fleet is None and args.type is None:
+        raise UsageError("give a fleet file or --type (see 'cfswarm mocap probe --help')",
+                         prog=PROG)
+    base = fleet.mocap if fleet is not None else None
+    mocap_type: MocapType = args.type or base.type if base else args.type
+    host = args.host or (base.host if base and base.type == mocap_type else None)
+    if mocap_type in NETWORK_TYPES and host is None:
+        raise UsageError(f"--host is needed for mocap type {mocap_type!r}", prog=PROG)
+    if mocap_type == "mock" and fleet is None:
+        raise UsageError("mocap type 'mock' flies the fleet's emulated drones: give a fleet file",
+                         prog=PROG)
+    options: dict[str, Any] = dict(base.options) if base and base.type == mocap_type else {}
+    for item in args.option:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--option {item!r}: expected KEY=VALUE", prog=PROG)
+        options[key] = _option_value(value)
+    port = args.port or (base.port if base and base.type == mocap_type else None)
+    return MocapConfig(type=mocap_type, host=host, port=port,
+                       options=MappingProxyType(options),
+                       origin=base.origin if base else NO_OFFSET,
+                       up_axis=base.up_axis if base and base.type == mocap_type else None,
+                       max_speed_m_s=base.max_speed_m_s if base else 3.0)
+
+
+def _option_value(text: str) -> Any:
+    """A --option value as YAML would read it: numbers and booleans, else the text."""
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+@contextlib.contextmanager
+def _mock_truth(fleet: FleetConfig | None) -> Iterator[Truth]:
+    """The emulated fleet on a real clock, standing at its start positions."""
+    from cfswarm.mocap.mock_source import truth_from_mock
+    from cfswarm.mock import mock_radio
+    assert fleet is not None  # _mocap_config refuses mock without a fleet
+    with mock_radio(fleet, clock=RealClock(), dongles=0) as world:
+        yield truth_from_mock(world, fleet)
+
+
+# --- the probe --------------------------------------------------------------------------------
+
+@dataclass
+class _BodySeen:
+    frames: int = 0
+    tracked: int = 0
+    first_ns: int = 0
+    last_ns: int = 0
+    pose: Pose | None = None
+    status: str = "MISSING"
+
+    def rate_hz(self) -> float:
+        span = (self.last_ns - self.first_ns) * 1e-9
+        return (self.frames - 1) / span if self.frames > 1 and span > 0 else 0.0
+
+
+@dataclass
+class _Probe:
+    """Applies the tracking check to every body seen and keeps per-body totals."""
+
+    fleet: FleetConfig | None
+    start_ns: int
+    bodies: dict[str, _BodySeen] = field(default_factory=dict)
+    frames: int = 0
+    _tracker: Tracker | None = None
+    _drone_of: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.fleet is not None:
+            self._drone_of = {d.rigid_body: d.name for d in self.fleet.drones}
+
+    def add(self, frame: MocapFrame) -> dict[str, tuple[Pose | None, bool]]:
+        """Check one frame; body name → (pose or None, tracked)."""
+        tracker = self._tracker_for(frame.bodies)
+        t_ns = (frame.system_time_us * 1000 if frame.system_time_us is not None
+                else frame.arrival_ns)
+        checked = tracker.update(t_ns, frame.bodies, frame.poses)
+        self.frames += 1
+        out: dict[str, tuple[Pose | None, bool]] = {}
+        for body in dict.fromkeys(frame.bodies):
+            seen = self.bodies.setdefault(body, _BodySeen(first_ns=frame.arrival_ns))
+            seen.frames += 1
+            seen.last_ns = frame.arrival_ns
+            status = checked.status_of(body)
+            pose = checked.pose(body)
+            seen.status = status.name
+            if status == TrackStatus.TRACKED:
+                seen.tracked += 1
+                seen.pose = pose
+            out[body] = (pose, status == TrackStatus.TRACKED)
+        for body, seen in self.bodies.items():
+            if body not in out:
+                seen.status = "MISSING"
+        return out
+
+    def drone_of(self, body: str) -> str | None:
+        return self._drone_of.get(body)
+
+    def _tracker_for(self, names: tuple[str, ...]) -> Tracker:
+        """A tracker over every body seen so far (each body its own 'drone'); remade when a
+        new body appears, which forgets the jump references once."""
+        known = self._tracker.drones if self._tracker is not None else ()
+        if self._tracker is None or not set(names) <= set(known):
+            everything = tuple(dict.fromkeys((*known, *names)))
+            speed = self.fleet.mocap.max_speed_m_s if self.fleet is not None else 3.0
+            self._tracker = Tracker({b: b for b in everything},
+                                    TrackingSettings(max_speed_m_s=speed))
+        return self._tracker
+
+
+def _frames(source: PoseSource, limit: int | None, timeout_s: float) -> Iterator[MocapFrame]:
+    """Frames until ``limit``; MocapError after ``timeout_s`` without one."""
+    count = 0
+    waited_since = time.monotonic()
+    while limit is None or count < limit:
+        frame = source.next_frame(min(_REFRESH_S, timeout_s))
+        if frame is None:
+            if time.monotonic() - waited_since >= timeout_s:
+                stats = source.stats.snapshot()
+                why = f" (last problem: {stats['last_error']})" if stats["last_error"] else ""
+                raise MocapError(f"{source.description}: no frame for {timeout_s:g} s{why}")
+            continue
+        waited_since = time.monotonic()
+        count += 1
+        yield frame
+
+
+def _stream_json(source: PoseSource, probe: _Probe, limit: int | None, timeout_s: float,
+                 out: TextIO) -> None:
+    for frame in _frames(source, limit, timeout_s):
+        checked = probe.add(frame)
+        bodies = {}
+        for body, (pose, tracked) in checked.items():
+            bodies[body] = {
+                "pos": None if pose is None else [round(float(v), 6) for v in pose.position_m],
+                "quat": (None if pose is None
+                         else [round(float(v), 7) for v in pose.quaternion_xyzw]),
+                "tracked": tracked}
+        line = {"t": round((frame.arrival_ns - probe.start_ns) * 1e-9, 6),
+                "frame": frame.frame_number, "bodies": bodies}
+        out.write(json.dumps(line, separators=(",", ":")) + "\n")
+        out.flush()
+
+
+def _table(source: PoseSource, probe: _Probe) -> Table:
+    table = Table(title=f"{source.description}: {probe.frames} frames", title_justify="left")
+    for column in ("body", "drone", "frames", "rate Hz", "tracked", "x m", "y m", "z m",
+                   "yaw °", "status"):
+        table.add_column(column, justify="left" if column in ("body", "drone", "status")
+                         else "right")
+    for body, seen in sorted(probe.bodies.items()):
+        pose = seen.pose
+        xyz = ["–"] * 3 if pose is None else [f"{v:+.3f}" for v in pose.position_m]
+        yaw = "–" if pose is None else f"{math.degrees(float(yaw_rad(pose.quaternion_xyzw))):+.1f}"
+        share = seen.tracked / seen.frames if seen.frames else 0.0
+        table.add_row(body, probe.drone_of(body) or "–", str(seen.frames),
+                      f"{seen.rate_hz():.1f}", f"{share:.0%}", *xyz, yaw, seen.status.lower())
+    if probe.fleet is not None:
+        for drone in probe.fleet.drones:
+            if drone.rigid_body not in probe.bodies:
+                table.add_row(drone.rigid_body, drone.name, "0", "–", "–", "–", "–", "–", "–",
+                              "never seen")
+    return table
+
+
+def _live_table(source: PoseSource, probe: _Probe, limit: int | None, timeout_s: float) -> None:
+    console = Console()
+    if not console.is_terminal:
+        console = Console(width=120)  # a pipe or a log file: do not squeeze to 80 columns
+    last_draw = 0.0
+    with Live(_table(source, probe), console=console, auto_refresh=False,
+              transient=False) as live:
+        for frame in _frames(source, limit, timeout_s):
+            probe.add(frame)
+            now = time.monotonic()
+            if now - last_draw >= _REFRESH_S:
+                live.update(_table(source, probe), refresh=True)
+                last_draw = now
+        live.update(_table(source, probe), refresh=True)
+    console.line()
+
+
+def _print_summary(source: PoseSource, probe: _Probe) -> None:
+    s = source.stats.snapshot()
+    parts = [f"{probe.frames} frames", f"{s['malformed']} malformed", f"{s['dropped']} dropped",
+             f"{s['disconnects']} disconnects", f"{s['reconnects']} reconnects"]
+    missing = ([d.name for d in probe.fleet.drones if d.rigid_body not in probe.bodies]
+               if probe.fleet is not None else [])
+    print(f"{source.description}: " + ", ".join(parts))
+    if missing:
+        print(f"never seen: {', '.join(missing)} (check drones[].rigid_body in the fleet file)")

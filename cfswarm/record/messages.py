@@ -1,0 +1,391 @@
+"""Our objects to message bytes and back, one pair of functions per channel kind.
+
+JSON messages carry no NaN (not JSON): a non-finite number is written as null and read back as
+NaN. Times are integer nanoseconds on the station's monotonic clock; Foxglove timestamps hold
+the same nanoseconds split into seconds and nanoseconds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal, get_args
+
+import numpy as np
+from foxglove_schemas_protobuf import (
+    Color_pb2,
+    FrameTransforms_pb2,
+    Grid_pb2,
+    LinePrimitive_pb2,
+    Log_pb2,
+    PackedElementField_pb2,
+    Point3_pb2,
+    Pose_pb2,
+    PoseInFrame_pb2,
+    SceneEntity_pb2,
+    SceneUpdate_pb2,
+    Vector2_pb2,
+)
+from google.protobuf.timestamp_pb2 import (  # type: ignore[import-untyped, unused-ignore]
+    Timestamp,
+)
+
+from cfswarm.arena import Arena
+from cfswarm.field import ScalarField
+from cfswarm.method.localview import LocalView, Setpoint
+from cfswarm.mocap.frames import ArenaPoses, FloatArray, Pose
+from cfswarm.mocap.source import MocapFrame
+from cfswarm.mocap.tracking import TrackedFrame
+from cfswarm.record.schemas import WORLD_FRAME
+
+Level = Literal["debug", "info", "warning", "error", "fatal"]
+LEVELS: tuple[Level, ...] = get_args(Level)
+_LOG_LEVEL = {"debug": Log_pb2.Log.DEBUG, "info": Log_pb2.Log.INFO,
+              "warning": Log_pb2.Log.WARNING, "error": Log_pb2.Log.ERROR,
+              "fatal": Log_pb2.Log.FATAL}
+
+TelemetryValue = float | int | str | bool | None | Sequence[float | None]
+
+
+@dataclass(frozen=True)
+class Event:
+    """A phase, fault or safety action; ``drone`` None for the whole fleet."""
+
+    kind: str
+    message: str
+    drone: str | None = None
+    level: Level = "info"
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingRecord:
+    """The recorded outcome of one tracking check (``status`` in ``drones`` order)."""
+
+    t_ns: int
+    drones: tuple[str, ...]
+    status: tuple[int, ...]
+    unknown_bodies: tuple[str, ...]
+
+
+# --- helpers -----------------------------------------------------------------------------------
+
+def _dumps(obj: Mapping[str, Any]) -> bytes:
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def loads(data: bytes) -> dict[str, Any]:
+    """A JSON message as a dict; ValueError if it is not a JSON object."""
+    obj = json.loads(data)
+    if not isinstance(obj, dict):
+        raise ValueError(f"expected a JSON object, got {type(obj).__name__}")
+    return obj
+
+
+def _rows(values: FloatArray) -> list[Any]:
+    """An array as nested lists, null for every non-finite number."""
+    a = np.asarray(values, dtype=np.float64)
+    finite = np.isfinite(a)
+    if finite.all():
+        out: list[Any] = a.tolist()
+        return out
+    masked = a.astype(object)
+    masked[~finite] = None
+    rows: list[Any] = masked.tolist()
+    return rows
+
+
+def _array(rows: Any, width: int) -> FloatArray:
+    """Nested lists (null = NaN) back to a (n, width) float64 array."""
+    a = np.array(rows, dtype=np.float64) if rows else np.zeros((0, width))
+    return a.reshape(-1, width)
+
+
+def _vector(rows: Any) -> FloatArray:
+    return np.array(rows, dtype=np.float64).reshape(-1)
+
+
+def _pair(value: Any) -> tuple[float, float]:
+    x, y = value
+    return (float(x), float(y))
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def timestamp(t_ns: int) -> Timestamp:
+    """Nanoseconds as a protobuf Timestamp (seconds + nanoseconds)."""
+    return Timestamp(seconds=t_ns // 1_000_000_000, nanos=t_ns % 1_000_000_000)
+
+
+def timestamp_ns(stamp: Timestamp) -> int:
+    return int(stamp.seconds) * 1_000_000_000 + int(stamp.nanos)
+
+
+# --- mocap -------------------------------------------------------------------------------------
+
+def encode_mocap_frame(frame: MocapFrame) -> bytes:
+    """``/mocap/frames``: the frame as it arrived, raw and in the arena frame."""
+    return _dumps({
+        "arrival_ns": frame.arrival_ns, "frame_number": frame.frame_number,
+        "system_time_us": frame.system_time_us, "convention": frame.convention,
+        "bodies": list(frame.bodies),
+        "raw_positions": _rows(frame.raw_positions),
+        "raw_orientations": _rows(frame.raw_orientations),
+        "positions_m": _rows(frame.poses.positions_m),
+        "quaternions_xyzw": _rows(frame.poses.quaternions_xyzw),
+        "valid": frame.poses.valid.tolist()})
+
+
+def decode_mocap_frame(data: bytes) -> MocapFrame:
+    """A recorded frame, exactly as it was recorded (its own convention and arrival time)."""
+    m = loads(data)
+    bodies = tuple(str(b) for b in m["bodies"])
+    n = len(bodies)
+    raw_r = np.array(m["raw_orientations"], dtype=np.float64) if n else np.zeros((0, 4))
+    valid = np.array(m["valid"], dtype=bool).reshape(n)
+    poses = ArenaPoses(positions_m=_array(m["positions_m"], 3),
+                       quaternions_xyzw=_array(m["quaternions_xyzw"], 4), valid=valid)
+    for arr in (poses.positions_m, poses.quaternions_xyzw, valid):
+        arr.setflags(write=False)
+    raw_p = _array(m["raw_positions"], 3)
+    raw_r = raw_r.reshape(n, raw_r.shape[-1] if raw_r.ndim > 1 else 4)
+    raw_p.setflags(write=False)
+    raw_r.setflags(write=False)
+    frame_number, system_time_us = m["frame_number"], m["system_time_us"]
+    return MocapFrame(arrival_ns=int(m["arrival_ns"]),
+                      frame_number=None if frame_number is None else int(frame_number),
+                      system_time_us=None if system_time_us is None else int(system_time_us),
+                      bodies=bodies, poses=poses, raw_positions=raw_p, raw_orientations=raw_r,
+                      convention=str(m["convention"]))
+
+
+def encode_tracking(frame: TrackedFrame) -> bytes:
+    return _dumps({"t_ns": frame.t_ns, "drones": list(frame.drones),
+                   "status": frame.status.tolist(), "unknown_bodies": list(frame.unknown_bodies)})
+
+
+def decode_tracking(data: bytes) -> TrackingRecord:
+    m = loads(data)
+    return TrackingRecord(t_ns=int(m["t_ns"]), drones=tuple(m["drones"]),
+                          status=tuple(int(s) for s in m["status"]),
+                          unknown_bodies=tuple(m["unknown_bodies"]))
+
+
+# --- poses (Foxglove) --------------------------------------------------------------------------
+
+def _pose_pb(position_m: FloatArray, quaternion_xyzw: FloatArray) -> Pose_pb2.Pose:
+    pose = Pose_pb2.Pose()
+    _fill(pose.position, pose.orientation, position_m, quaternion_xyzw)
+    return pose
+
+
+def _fill(vector: Any, quaternion: Any, position_m: FloatArray, quaternion_xyzw: FloatArray
+          ) -> None:
+    """Set a Vector3 and a Quaternion message in place (3× faster than nested constructors)."""
+    vector.x, vector.y, vector.z = position_m.tolist()
+    quaternion.x, quaternion.y, quaternion.z, quaternion.w = quaternion_xyzw.tolist()
+
+
+def encode_pose(t_ns: int, position_m: FloatArray, quaternion_xyzw: FloatArray) -> bytes:
+    """``/<drone>/pose``: a ``foxglove.PoseInFrame`` in the ``world`` (arena) frame."""
+    msg = PoseInFrame_pb2.PoseInFrame()
+    msg.timestamp.seconds, msg.timestamp.nanos = divmod(t_ns, 1_000_000_000)
+    msg.frame_id = WORLD_FRAME
+    _fill(msg.pose.position, msg.pose.orientation, position_m, quaternion_xyzw)
+    return bytes(msg.SerializeToString())
+
+
+def decode_pose(data: bytes) -> tuple[int, Pose]:
+    """(stamp ns, arena pose) of a ``foxglove.PoseInFrame``."""
+    msg = PoseInFrame_pb2.PoseInFrame.FromString(data)
+    p, q = msg.pose.position, msg.pose.orientation
+    return timestamp_ns(msg.timestamp), Pose(np.array([p.x, p.y, p.z]),
+                                             np.array([q.x, q.y, q.z, q.w]))
+
+
+def encode_transforms(frame: TrackedFrame) -> bytes:
+    """``/tf``: world → drone for every drone tracked this frame (``foxglove.FrameTransforms``)."""
+    seconds, nanos = divmod(frame.t_ns, 1_000_000_000)
+    tracked = frame.tracked
+    msg = FrameTransforms_pb2.FrameTransforms()
+    for i, drone in enumerate(frame.drones):
+        if not tracked[i]:
+            continue
+        transform = msg.transforms.add()
+        transform.timestamp.seconds, transform.timestamp.nanos = seconds, nanos
+        transform.parent_frame_id, transform.child_frame_id = WORLD_FRAME, drone
+        _fill(transform.translation, transform.rotation, frame.positions_m[i],
+              frame.quaternions_xyzw[i])
+    return bytes(msg.SerializeToString())
+
+
+def decode_transforms(data: bytes) -> dict[str, Pose]:
+    """Child frame → pose of a ``foxglove.FrameTransforms``."""
+    msg = FrameTransforms_pb2.FrameTransforms.FromString(data)
+    return {t.child_frame_id: Pose(np.array([t.translation.x, t.translation.y, t.translation.z]),
+                                   np.array([t.rotation.x, t.rotation.y, t.rotation.z,
+                                             t.rotation.w]))
+            for t in msg.transforms}
+
+
+# --- control -----------------------------------------------------------------------------------
+
+def encode_view(view: LocalView) -> bytes:
+    return _dumps({"own_value": view.own_value, "heading_rad": view.heading_rad,
+                   "neighbour_offsets_m": view.neighbour_offsets_m.tolist(),
+                   "neighbour_headings_rad": view.neighbour_headings_rad.tolist(),
+                   "wall_distances_m": view.wall_distances_m.tolist(),
+                   "wall_normals": view.wall_normals.tolist()})
+
+
+def decode_view(data: bytes) -> LocalView:
+    m = loads(data)
+    return LocalView(own_value=float(m["own_value"]), heading_rad=float(m["heading_rad"]),
+                     neighbour_offsets_m=_array(m["neighbour_offsets_m"], 2),
+                     neighbour_headings_rad=_vector(m["neighbour_headings_rad"]),
+                     wall_distances_m=_vector(m["wall_distances_m"]),
+                     wall_normals=_array(m["wall_normals"], 2))
+
+
+_SETPOINT_PAIRS = ("velocity_m_s", "proximal", "alignment", "boundary", "total")
+_SETPOINT_SCALARS = ("heading_rad", "speed_m_s", "turn_rate_rad_s", "sigma_m", "own_value")
+
+
+def encode_setpoint(setpoint: Setpoint) -> bytes:
+    """``/<drone>/setpoint``: the step's velocity, heading, u, ω, σ, G and vectors p, h, r, f."""
+    out: dict[str, Any] = {k: list(getattr(setpoint, k)) for k in _SETPOINT_PAIRS}
+    out.update({k: getattr(setpoint, k) for k in _SETPOINT_SCALARS})
+    return _dumps(out)
+
+
+def decode_setpoint(data: bytes) -> Setpoint:
+    m = loads(data)
+    return Setpoint(velocity_m_s=_pair(m["velocity_m_s"]), heading_rad=float(m["heading_rad"]),
+                    speed_m_s=float(m["speed_m_s"]), turn_rate_rad_s=float(m["turn_rate_rad_s"]),
+                    sigma_m=float(m["sigma_m"]), proximal=_pair(m["proximal"]),
+                    alignment=_pair(m["alignment"]), boundary=_pair(m["boundary"]),
+                    total=_pair(m["total"]), own_value=float(m["own_value"]))
+
+
+def _telemetry_value(key: str, value: Any) -> Any:
+    if value is None or isinstance(value, str | bool | int):
+        return value
+    if isinstance(value, float):
+        return _finite_or_none(value)
+    if isinstance(value, np.generic):
+        return _telemetry_value(key, value.item())
+    if isinstance(value, Sequence | np.ndarray):
+        return [_finite_or_none(float(v)) if v is not None else None for v in value]
+    raise TypeError(f"telemetry {key!r}: {type(value).__name__} is not a number, string, bool "
+                    "or list of numbers")
+
+
+def encode_telemetry(values: Mapping[str, TelemetryValue]) -> bytes:
+    """``/<drone>/telemetry``: names with units → numbers, strings, bools or lists of numbers."""
+    return _dumps({str(k): _telemetry_value(str(k), v) for k, v in values.items()})
+
+
+def decode_telemetry(data: bytes) -> dict[str, Any]:
+    return loads(data)
+
+
+# --- events ------------------------------------------------------------------------------------
+
+def encode_event(event: Event) -> bytes:
+    if event.level not in LEVELS:
+        raise ValueError(f"event level must be one of {', '.join(LEVELS)}, not {event.level!r}")
+    return _dumps({"kind": event.kind, "message": event.message, "drone": event.drone,
+                   "level": event.level})
+
+
+def decode_event(data: bytes) -> Event:
+    m = loads(data)
+    level = m["level"]
+    if level not in LEVELS:
+        raise ValueError(f"unknown event level {level!r}")
+    return Event(kind=str(m["kind"]), message=str(m["message"]),
+                 drone=None if m["drone"] is None else str(m["drone"]), level=level)
+
+
+def encode_log(t_ns: int, event: Event) -> bytes:
+    """``/log``: the event as a ``foxglove.Log`` line; name is the drone or ``cfswarm``."""
+    msg = Log_pb2.Log(timestamp=timestamp(t_ns), level=_LOG_LEVEL[event.level],
+                      message=f"[{event.kind}] {event.message}",
+                      name=event.drone or "cfswarm")
+    return bytes(msg.SerializeToString())
+
+
+# --- field and arena ---------------------------------------------------------------------------
+
+def encode_field(field: ScalarField) -> bytes:
+    """``/field``: every cell value (float64, exact), range, preference, noise, source file."""
+    return _dumps({"values": field.values.tolist(), "value_min": field.value_min,
+                   "value_max": field.value_max, "prefer": field.prefer, "noise": field.noise,
+                   "source": None if field.source is None else str(field.source)})
+
+
+def decode_field(data: bytes, arena: Arena) -> ScalarField:
+    m = loads(data)
+    return ScalarField.from_array(np.array(m["values"], dtype=np.float64), arena,
+                                  prefer=str(m["prefer"]), noise=float(m["noise"]),
+                                  value_range=(float(m["value_min"]), float(m["value_max"])),
+                                  source=m["source"])
+
+
+def encode_grid(t_ns: int, field: ScalarField) -> bytes:
+    """``/field/grid``: the field as a ``foxglove.Grid`` (float32 ``value``) on the floor."""
+    _, nx = field.shape
+    dx, dy = field.cell_size_m
+    arena = field.arena
+    msg = Grid_pb2.Grid(
+        timestamp=timestamp(t_ns), frame_id=WORLD_FRAME,
+        pose=_pose_pb(np.array([arena.x_min, arena.y_min, 0.0]), np.array([0.0, 0.0, 0.0, 1.0])),
+        column_count=nx, cell_size=Vector2_pb2.Vector2(x=dx, y=dy), row_stride=4 * nx,
+        cell_stride=4,
+        fields=[PackedElementField_pb2.PackedElementField(
+            name="value", offset=0, type=PackedElementField_pb2.PackedElementField.FLOAT32)],
+        data=np.ascontiguousarray(field.values, dtype="<f4").tobytes())
+    return bytes(msg.SerializeToString())
+
+
+def decode_grid(data: bytes) -> FloatArray:
+    """The (ny, nx) values of a ``foxglove.Grid`` written by :func:`encode_grid`."""
+    msg = Grid_pb2.Grid.FromString(data)
+    values = np.frombuffer(msg.data, dtype="<f4").astype(np.float64)
+    return values.reshape(-1, msg.column_count)
+
+
+def _walls(arena: Arena) -> list[dict[str, Any]]:
+    x0, x1, y0, y1 = arena.x_min, arena.x_max, arena.y_min, arena.y_max
+    return [{"name": "x_min", "start_m": [x0, y0], "end_m": [x0, y1], "normal": [1.0, 0.0]},
+            {"name": "x_max", "start_m": [x1, y0], "end_m": [x1, y1], "normal": [-1.0, 0.0]},
+            {"name": "y_min", "start_m": [x0, y0], "end_m": [x1, y0], "normal": [0.0, 1.0]},
+            {"name": "y_max", "start_m": [x0, y1], "end_m": [x1, y1], "normal": [0.0, -1.0]}]
+
+
+def encode_arena(arena: Arena) -> bytes:
+    return _dumps({"x_min": arena.x_min, "x_max": arena.x_max, "y_min": arena.y_min,
+                   "y_max": arena.y_max, "walls": _walls(arena)})
+
+
+def decode_arena(data: bytes) -> Arena:
+    m = loads(data)
+    return Arena(x_min=float(m["x_min"]), x_max=float(m["x_max"]), y_min=float(m["y_min"]),
+                 y_max=float(m["y_max"]))
+
+
+def encode_arena_scene(t_ns: int, arena: Arena) -> bytes:
+    """``/arena/scene``: the walls as a closed line on the floor (``foxglove.SceneUpdate``)."""
+    corners = [(arena.x_min, arena.y_min), (arena.x_max, arena.y_min),
+               (arena.x_max, arena.y_max), (arena.x_min, arena.y_max)]
+    line = LinePrimitive_pb2.LinePrimitive(
+        type=LinePrimitive_pb2.LinePrimitive.LINE_LOOP,
+        pose=_pose_pb(np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])), thickness=0.02,
+        scale_invariant=False, points=[Point3_pb2.Point3(x=x, y=y, z=0.0) for x, y in corners],
+        color=Color_pb2.Color(r=1.0, g=1.0, b=1.0, a=1.0))
+    entity = SceneEntity_pb2.SceneEntity(timestamp=timestamp(t_ns), frame_id=WORLD_FRAME,
+                                         id="arena", lines=[line], frame_locked=True)
+    return bytes(SceneUpdate_pb2.SceneUpdate(entities=[entity]).SerializeToString())
