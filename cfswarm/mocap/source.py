@@ -139,7 +139,7 @@ class QueuedSource:
         self._stats = SourceStats()
         self._queue: collections.deque[MocapFrame] = collections.deque(maxlen=queue_frames)
         self._ready = threading.Condition()
-        self._handler: Callable[[MocapFrame], None] | None = None
+        self._handler: Callable[[MocapFrame], object] | None = None
 
     @property
     def description(self) -> str:
@@ -155,7 +155,7 @@ class QueuedSource:
     def close(self) -> None:
         raise NotImplementedError
 
-    def set_handler(self, handler: Callable[[MocapFrame], None] | None) -> None:
+    def set_handler(self, handler: Callable[[MocapFrame], object] | None) -> None:
         """Hand every frame to ``handler`` in the source's own thread, instead of queueing it.
 
         For the pose bridge: it saves the wake-up of a consumer thread per frame (late on a
