@@ -6,7 +6,15 @@ The public names below are the supported API; modules not re-exported here are i
 from cfswarm._version import __version__
 from cfswarm.arena import Arena
 from cfswarm.config import DroneConfig, FleetConfig, load_fleet
-from cfswarm.errors import CfswarmError, ConfigError, FieldError, UsageError
+from cfswarm.errors import (
+    CfswarmError,
+    ConfigError,
+    FieldError,
+    ForwardingError,
+    MocapError,
+    RecordingError,
+    UsageError,
+)
 from cfswarm.field import ScalarField, load_field
 from cfswarm.method import (
     AgentController,
@@ -18,7 +26,10 @@ from cfswarm.method import (
     preset,
     swarm_step,
 )
+from cfswarm.mocap import MocapFrame, PoseSource, open_source
+from cfswarm.record import Recorder, open_recording
 from cfswarm.sim.simulator import ParticleSim, SimResult, SimSettings
+from cfswarm.station import PoseBridge, PositionForwarder, build_local_views
 
 __all__ = [
     "AgentController",
@@ -29,9 +40,17 @@ __all__ = [
     "FieldError",
     "FieldScale",
     "FleetConfig",
+    "ForwardingError",
     "LocalView",
     "MethodParams",
+    "MocapError",
+    "MocapFrame",
     "ParticleSim",
+    "PoseBridge",
+    "PoseSource",
+    "PositionForwarder",
+    "Recorder",
+    "RecordingError",
     "ScalarField",
     "Setpoint",
     "SimResult",
@@ -39,8 +58,11 @@ __all__ = [
     "UsageError",
     "__version__",
     "agent_step",
+    "build_local_views",
     "load_field",
     "load_fleet",
+    "open_recording",
+    "open_source",
     "preset",
     "swarm_step",
 ]

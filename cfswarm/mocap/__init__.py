@@ -4,7 +4,9 @@
 quaternion order or rotation matrix, and the fleet.yaml ``mocap.origin``) to the arena frame:
 right-handed, Z up, metres, quaternions x, y, z, w. ``tracking`` maps rigid bodies to drones by
 name and marks a drone not-tracked for a frame when its body is missing, NaN, or jumps faster than
-a drone can fly. See docs/mocap-frames.md.
+a drone can fly. See docs/mocap-frames.md. ``source`` is the interface of every pose source and
+``sources.open_source`` picks the one fleet.yaml ``mocap.type`` names (docs/pose-bridge.md); the
+sources' modules (and their client libraries) load only when asked for.
 """
 
 from cfswarm.mocap.frames import (
@@ -38,6 +40,8 @@ from cfswarm.mocap.frames import (
     xyzw_from_wxyz,
     yaw_rad,
 )
+from cfswarm.mocap.source import MocapFrame, PoseSource, QueuedSource, SourceStats, make_frame
+from cfswarm.mocap.sources import open_source
 from cfswarm.mocap.tracking import (
     TrackedFrame,
     Tracker,
@@ -62,7 +66,11 @@ __all__ = [
     "ArenaPoses",
     "FrameConvention",
     "InvalidPose",
+    "MocapFrame",
     "Pose",
+    "PoseSource",
+    "QueuedSource",
+    "SourceStats",
     "TrackStatus",
     "TrackedFrame",
     "Tracker",
@@ -72,10 +80,12 @@ __all__ = [
     "body_map",
     "convention_for",
     "from_arena_many",
+    "make_frame",
     "matrix_from_nine",
     "matrix_from_quat",
     "mocap_to_arena_points",
     "normalise_quat",
+    "open_source",
     "quat_from_matrix",
     "quat_from_yaw",
     "to_arena",
