@@ -25,8 +25,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
+import socket
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -35,24 +39,27 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_views import flock_frames, scaled_arena
+from bench_views import flock_frames, lattice, scaled_arena
 
 from cfswarm.arena import Arena
 from cfswarm.config import FleetConfig, parse_fleet
 from cfswarm.field.grid import grid_shape
 from cfswarm.field.make import linear
 from cfswarm.mocap.frames import QTM_RT, from_arena_many, quat_from_yaw, to_arena_many
-from cfswarm.mocap.source import make_frame
+from cfswarm.mocap.source import MocapFrame, make_frame
 from cfswarm.station.bridge import PoseBridge
 
 GOAL = (50, 100.0, 1_000_000)  # drones, Hz, p99 ns
+TOOLS = Path(__file__).resolve().parents[2] / "tools"
 SPIN_BEFORE_NS = 1_500_000
 ORIGIN_OFFSET_M = (0.4, -0.3, 0.02)
 ORIGIN_YAW_DEG = 30.0
 
 
 def bench_fleet(drones: int, arena: Arena, folder: Path) -> FleetConfig:
-    """A fleet of ``drones`` on udp:// links (no radio plan) over ``arena``, linear field."""
+    """A fleet of ``drones`` on udp:// links (no radio plan) over ``arena``, linear field, each
+    drone starting on the flock's lattice (what the TCP mode's server streams). Written to
+    ``folder`` so the QTM test server can read it too."""
     field_path = folder / f"linear_{drones}.npy"
     np.save(field_path, linear(arena, grid_shape(arena, 0.04), angle_deg=30.0))
     lines = [
@@ -63,9 +70,13 @@ def bench_fleet(drones: int, arena: Arena, folder: Path) -> FleetConfig:
         f"  origin: {{offset_m: {list(ORIGIN_OFFSET_M)}, yaw_deg: {ORIGIN_YAW_DEG}}}",
         "safety:", "  geofence: {z_max_m: 2.0}",
         "drones:"]
-    lines += [f"  - {{name: d{i:03d}, uri: 'udp://127.0.0.1:{20000 + i}'}}"
-              for i in range(drones)]
-    return parse_fleet("\n".join(lines) + "\n", folder / f"bench-{drones}.yaml")
+    start = lattice(drones)
+    lines += [f"  - {{name: d{i:03d}, uri: 'udp://127.0.0.1:{20000 + i}', "
+              f"start_m: [{start[i, 0]:.4f}, {start[i, 1]:.4f}]}}" for i in range(drones)]
+    text = "\n".join(lines) + "\n"
+    path = folder / f"bench-{drones}.yaml"
+    path.write_text(text, encoding="utf-8")
+    return parse_fleet(text, path)
 
 
 def wire_frames(fleet: FleetConfig, frames: int, rate_hz: float,
@@ -132,6 +143,51 @@ def time_bridge(fleet: FleetConfig, frames: int, rate_hz: float, mode: str,
     return out, tracked_share
 
 
+def time_tcp(fleet: FleetConfig, frames: int, rate_hz: float) -> tuple[np.ndarray, float]:
+    """The real path: tools/qtm_server.py in another process streams the fleet standing on its
+    lattice; QualisysSource (qtm-rt) stamps each frame on arrival and hands it, in its own
+    thread, to the bridge. Latency = views ready − arrival stamp."""
+    from cfswarm.mocap.qualisys import QualisysSource
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    server = subprocess.Popen(
+        [sys.executable, str(TOOLS / "qtm_server.py"), "--fleet", str(fleet.path), "--port",
+         str(port), "--rate", f"{rate_hz:g}", "--scenario", "static"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert server.stdout is not None
+        server.stdout.readline()  # "QTM RT test server on 127.0.0.1:PORT ..." once it listens
+        bridge = PoseBridge(fleet, view_rate_hz=math.inf, clock_now_ns=time.monotonic_ns)
+        warmup = 50
+        out: list[int] = []
+        done = threading.Event()
+        share = [0.0]
+
+        def handle(frame: MocapFrame) -> None:
+            update = bridge.handle(frame)
+            assert update.views_ready_ns is not None
+            out.append(update.views_ready_ns - frame.arrival_ns)
+            share[0] = float(update.tracked.tracked.mean())
+            if len(out) >= frames + warmup:
+                done.set()
+
+        source = QualisysSource("127.0.0.1", port, fleet.mocap.origin)
+        source.set_handler(handle)
+        with source:
+            if not done.wait(timeout=frames / rate_hz * 3 + 10):
+                raise RuntimeError(f"only {len(out)} frames over TCP")
+        return np.array(out[warmup:warmup + frames], dtype=np.int64), share[0]
+    finally:
+        server.send_signal(signal.SIGINT)
+        try:
+            server.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
+
+
 def row(ns: np.ndarray) -> str:
     p50, p90, p99 = np.percentile(ns, [50, 90, 99]) / 1e3
     return f"{p50:8.0f} {p90:8.0f} {p99:8.0f} {ns.max() / 1e3:8.0f}"
@@ -143,12 +199,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default="10,50,200")
     parser.add_argument("--rates", default="100,300", help="mocap rates, Hz")
     parser.add_argument("--wait", default="sleep,hybrid",
-                        help="comma-separated wait modes: sleep, hybrid, spin")
+                        help="comma-separated wait modes: sleep, hybrid, spin, tcp (frames from "
+                        "tools/qtm_server.py over 127.0.0.1 through QualisysSource)")
     args = parser.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",")]
     rates = [float(r) for r in args.rates.split(",")]
     modes = args.wait.split(",")
-    bad = set(modes) - {"sleep", "hybrid", "spin"}
+    bad = set(modes) - {"sleep", "hybrid", "spin", "tcp"}
     if bad:
         parser.error(f"unknown wait mode(s): {', '.join(sorted(bad))}")
     goal_mode = "hybrid" if "hybrid" in modes else modes[0]
@@ -162,11 +219,15 @@ def main(argv: list[str] | None = None) -> int:
         fleets = {n: bench_fleet(n, scaled_arena(n), Path(tmp)) for n in sizes}
         for mode in modes:
             for rate in rates:
-                ref = time_reference(args.frames, rate, mode)
-                print(f"{mode:>7} {rate:5.0f} {'reference':>9} {row(ref)}")
+                if mode != "tcp":
+                    ref = time_reference(args.frames, rate, mode)
+                    print(f"{mode:>7} {rate:5.0f} {'reference':>9} {row(ref)}")
                 for n in sizes:
-                    ns, share = time_bridge(fleets[n], args.frames, rate, mode,
-                                            np.random.default_rng(n))
+                    if mode == "tcp":
+                        ns, share = time_tcp(fleets[n], args.frames, rate)
+                    else:
+                        ns, share = time_bridge(fleets[n], args.frames, rate, mode,
+                                                np.random.default_rng(n))
                     verdict = ""
                     if (n, rate) == GOAL[:2]:
                         ok = float(np.percentile(ns, 99)) < GOAL[2]
