@@ -228,32 +228,47 @@ def matrix_from_nine(values: ArrayLike, *, column_major: bool) -> FloatArray:
     return np.swapaxes(m, -1, -2) if column_major else m
 
 
+def _linear(**terms: float) -> FloatArray:
+    """A column of coefficients on (1, m00, m01, m02, m10, …, m22): ``c`` is the constant."""
+    column = np.zeros(10)
+    for name, coefficient in terms.items():
+        column[0 if name == "c" else 1 + 3 * int(name[1]) + int(name[2])] = coefficient
+    return column
+
+
+# Shepperd's method as one matrix product: each of the four candidate quaternions (scaled by
+# 4·q_pivot) is linear in (1, m_ij). Rows: x, y, z, w of the candidates pivoted on w, x, y, z.
+_D21, _D02, _D10 = _linear(m21=1, m12=-1), _linear(m02=1, m20=-1), _linear(m10=1, m01=-1)
+_S21, _S02, _S10 = _linear(m21=1, m12=1), _linear(m02=1, m20=1), _linear(m10=1, m01=1)
+_SHEPPERD = np.stack((
+    _D21, _D02, _D10, _linear(c=1, m00=1, m11=1, m22=1),
+    _linear(c=1, m00=1, m11=-1, m22=-1), _S10, _S02, _D21,
+    _S10, _linear(c=1, m00=-1, m11=1, m22=-1), _S21, _D02,
+    _S02, _S21, _linear(c=1, m00=-1, m11=-1, m22=1), _D10), axis=1)
+_SHEPPERD.setflags(write=False)
+_PIVOTS = np.array([3, 4, 9, 14])
+"""Columns of ``_SHEPPERD`` holding each candidate's pivot: 4w², 4x², 4y², 4z² up to a factor."""
+
+
 def quat_from_matrix(matrix: ArrayLike) -> FloatArray:
     """(..., 3, 3) rotation matrices (body → world) to (..., 4) unit quaternions xyzw, w ≥ 0.
 
-    Shepperd's method, vectorised: each row takes the largest of 4w², 4x², 4y², 4z² as its
-    pivot, so no division is by a small number. The matrices must be rotations (the callers
-    check); a slightly non-orthogonal one gives the nearby unit quaternion. About 10× faster
-    than scipy's ``Rotation.from_matrix`` for one frame of a swarm, which is on the bridge's
-    per-frame path.
+    Shepperd's method: each row takes the largest of 4w², 4x², 4y², 4z² as its pivot, so no
+    division is by a small number; the four candidates come from one product with a constant
+    matrix (about 2.5× faster than scipy's ``Rotation.from_matrix`` for one frame of a swarm,
+    which is on the bridge's per-frame path). The matrices must be rotations (the callers check);
+    a slightly non-orthogonal one gives a nearby unit quaternion.
     """
     m = np.asarray(matrix, dtype=np.float64)
-    r = m.reshape(-1, 3, 3)
-    m00, m11, m22 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
-    # 4·(w², x², y², z²) up to the common factor, one column each
-    diag = np.stack((1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22,
-                     1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22), axis=1)
-    pivot = np.argmax(diag, axis=1)
-    d21, d02, d10 = r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]
-    s21, s02, s10 = r[:, 2, 1] + r[:, 1, 2], r[:, 0, 2] + r[:, 2, 0], r[:, 1, 0] + r[:, 0, 1]
-    # Each pivot's row of (x, y, z, w), all scaled by 4·q_pivot
-    cand = np.stack((
-        np.stack((d21, d02, d10, diag[:, 0]), axis=1),
-        np.stack((diag[:, 1], s10, s02, d21), axis=1),
-        np.stack((s10, diag[:, 2], s21, d02), axis=1),
-        np.stack((s02, s21, diag[:, 3], d10), axis=1)), axis=0)
-    q = cand[pivot, np.arange(len(pivot))]
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    r = m.reshape(-1, 9)
+    n = len(r)
+    x = np.empty((n, 10))
+    x[:, 0] = 1.0
+    x[:, 1:] = r
+    candidates = (x @ _SHEPPERD).reshape(n, 4, 4)
+    pivot = np.argmax(candidates.reshape(n, 16)[:, _PIVOTS], axis=1)
+    q = candidates[np.arange(n), pivot]
+    q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, np.newaxis]
     q[q[:, 3] < 0.0] *= -1.0
     return np.asarray(q, dtype=np.float64).reshape(*m.shape[:-2], 4)
 
@@ -383,6 +398,8 @@ class _Transform:
     offset: FloatArray  # Rz(−yaw) · offset
     world: FloatArray  # Rz(−yaw) · A (left factor on orientations)
     body: FloatArray  # Aᵀ (right factor on orientations)
+    world_is_identity: bool
+    body_is_identity: bool
 
 
 @lru_cache(maxsize=64)
@@ -394,13 +411,15 @@ def _transform(convention: FrameConvention, origin: MocapOrigin) -> _Transform:
     position = convention.scale_to_m * world
     for m in (world, a, offset, position):
         m.setflags(write=False)  # shared through the cache
-    return _Transform(position=position, offset=offset, world=world, body=a.T)
+    identity = np.eye(3)
+    return _Transform(position=position, offset=offset, world=world, body=a.T,
+                      world_is_identity=bool(np.array_equal(world, identity)),
+                      body_is_identity=bool(np.array_equal(a, identity)))
 
 
 def _source_matrices(raw: FloatArray, rotation: RotationInput) -> tuple[FloatArray, BoolArray]:
     """(N, k) raw orientations → (N, 3, 3) matrices (identity where invalid) and a validity mask."""
     n = raw.shape[0]
-    mats = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
     finite = np.all(np.isfinite(raw), axis=1)
     if rotation in ("quat_xyzw", "quat_wxyz"):
         q = raw.reshape(n, 4)
@@ -408,17 +427,36 @@ def _source_matrices(raw: FloatArray, rotation: RotationInput) -> tuple[FloatArr
             q = xyzw_from_wxyz(q)
         ok = finite.copy()
         ok[finite] = np.linalg.norm(q[finite], axis=1) > _MIN_QUAT_NORM
+        mats = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
         if ok.any():
             mats[ok] = matrix_from_quat(q[ok])
         return mats, ok
     m = matrix_from_nine(raw.reshape(n, 9), column_major=rotation == "matrix_colmajor")
+    all_finite = bool(finite.all())
+    mf = m if all_finite else m[finite]
+    err = np.abs(np.einsum("nij,nkj->nik", mf, mf) - np.eye(3)).max(axis=(1, 2), initial=0.0)
+    good = (err < _ORTHONORMAL_TOL) & (_det3(mf) > 0.0)
+    if all_finite and bool(good.all()):
+        return m, good  # the usual frame: every body a rotation, no copy
     ok = finite.copy()
-    if finite.any():
-        mf = m[finite]
-        err = np.abs(mf @ np.swapaxes(mf, 1, 2) - np.eye(3)).max(axis=(1, 2))
-        ok[finite] = (err < _ORTHONORMAL_TOL) & (np.linalg.det(mf) > 0.0)
-        mats[ok] = m[ok]
+    ok[finite] = good
+    mats = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()  # identity where invalid
+    mats[ok] = m[ok]
     return mats, ok
+
+
+def _det3(m: FloatArray) -> FloatArray:
+    """(N,) determinants of (N, 3, 3) matrices, by cofactors (cheaper than linalg for 3×3)."""
+    return np.asarray(
+        m[:, 0, 0] * (m[:, 1, 1] * m[:, 2, 2] - m[:, 1, 2] * m[:, 2, 1])
+        - m[:, 0, 1] * (m[:, 1, 0] * m[:, 2, 2] - m[:, 1, 2] * m[:, 2, 0])
+        + m[:, 0, 2] * (m[:, 1, 0] * m[:, 2, 1] - m[:, 1, 1] * m[:, 2, 0]), dtype=np.float64)
+
+
+def _in_arena(t: _Transform, mats: FloatArray) -> FloatArray:
+    """World · R · body for each source matrix; the identity factors of Z-up systems skipped."""
+    out = mats if t.world_is_identity else t.world @ mats
+    return out if t.body_is_identity else out @ t.body
 
 
 def to_arena_many(raw_positions: ArrayLike, raw_orientations: ArrayLike,
@@ -445,8 +483,10 @@ def to_arena_many(raw_positions: ArrayLike, raw_orientations: ArrayLike,
     ok &= np.all(np.isfinite(p), axis=1)
     positions = np.where(ok[:, np.newaxis], p, 0.0) @ t.position.T - t.offset
     quats = np.full((n, 4), np.nan)
-    if ok.any():
-        quats[ok] = quat_from_matrix(t.world @ mats[ok] @ t.body)
+    if ok.all():
+        quats = quat_from_matrix(_in_arena(t, mats))
+    elif ok.any():
+        quats[ok] = quat_from_matrix(_in_arena(t, mats[ok]))
     positions[~ok] = np.nan
     for arr in (positions, quats, ok):
         arr.setflags(write=False)
