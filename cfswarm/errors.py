@@ -7,8 +7,9 @@
     ├── MocapError          a mocap system that cannot be reached or streams nothing usable
     ├── ForwardingError     positions cannot be forwarded as the fleet asks (a missing link or
     │                       broadcaster, clashing packed-broadcast ids)
-    └── RecordingError      a recording that is missing, empty, not MCAP, truncated or not
-                            cfswarm's
+    ├── RecordingError      a recording that is missing, empty, not MCAP, truncated or not
+    │                       cfswarm's
+    └── ControllerError     controller processes cannot be started (names the drones)
 """
 
 from __future__ import annotations
@@ -85,3 +86,7 @@ class RecordingError(CfswarmError):
     """
 
     exit_code = 2
+
+
+class ControllerError(CfswarmError):
+    """The controller processes cannot be started; the message names the drones."""
