@@ -22,7 +22,10 @@ def _pair(v: np.ndarray) -> tuple[float, float]:
 def agent_step(params: MethodParams, scale: FieldScale, view: LocalView) -> Setpoint:
     """The setpoint for one drone from its local view (the same arithmetic as the swarm step)."""
     offsets = view.neighbour_offsets_m
-    distances = np.hypot(offsets[:, 0], offsets[:, 1])
+    # The same arithmetic as the swarm's edges (cfswarm.spatial.neighbours), not np.hypot: a
+    # replay that recomputes a simulation's setpoints from its views must match bit for bit.
+    dx, dy = offsets[:, 0], offsets[:, 1]
+    distances = np.sqrt(dx * dx + dy * dy)
     seen = distances > 0.0
     edges = Edges(owner=np.zeros(int(seen.sum()), dtype=np.intp), offset_m=offsets[seen],
                   distance_m=distances[seen], heading_rad=view.neighbour_headings_rad[seen])
