@@ -1,0 +1,160 @@
+"""Faults for dry runs: ``cfswarm fly --mock --faults SPEC`` parsed into a time-ordered plan.
+
+A spec is ``DRONE:KIND[=VALUE]@START[+DURATION]``, several separated by commas (or the flag
+repeated); times in seconds of mission time, with an optional ``s`` (``20s``, ``2.5``), values
+with their unit where they have one:
+
+==================  =================================  ==========================================
+kind                example                            what happens
+==================  =================================  ==========================================
+link-loss           ``cf3:link-loss@20s+3s``           no radio frame reaches or leaves the drone
+mocap-loss          ``cf1:mocap-loss@10s+2s``          the mocap stops seeing the drone's body
+battery             ``cf2:battery=3.3V@15s``           the battery reads this voltage from then on
+controller-crash    ``cf4:controller-crash@12s``       the drone's controller process exits
+controller-hang     ``cf4:controller-hang@12s+5s``     the controller stops answering
+power-off           ``cf5:power-off@30s``              the drone switches off
+packet-loss         ``cf1:packet-loss=0.3@5s+10s``     each radio frame lost with this chance
+tumble              ``cf2:tumble@8s``                  the drone flips over
+==================  =================================  ==========================================
+
+``link-loss`` without a duration lasts until the end; the others that have one need it or last
+until the end too. ``DRONE`` may be ``*`` for every drone. The plan only says what happens when;
+the fly loop carries each fault out at one place (the mock's ``inject``, the mock mocap, the
+controller pool).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+from cfswarm.errors import UsageError
+
+KINDS: dict[str, tuple[str | None, bool]] = {
+    # kind: (unit of its value or None if it takes none, whether it may have a duration)
+    "link-loss": (None, True),
+    "mocap-loss": (None, True),
+    "battery": ("V", False),
+    "controller-crash": (None, False),
+    "controller-hang": (None, True),
+    "power-off": (None, False),
+    "packet-loss": ("", True),
+    "tumble": (None, False),
+}
+
+_SPEC = re.compile(r"^(?P<drone>[^:@=+\s]+):(?P<kind>[a-z-]+)(?:=(?P<value>[^@]+))?"
+                   r"@(?P<start>[^+]+)(?:\+(?P<duration>.+))?$")
+_SECONDS = re.compile(r"^(?P<number>\d+(?:\.\d*)?|\.\d+)\s*s?$")
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """One fault of the plan: what, to which drone, from when (s), for how long (s or None)."""
+
+    drone: str
+    kind: str
+    start_s: float
+    duration_s: float | None = None
+    value: float | None = None
+    spec: str = ""
+
+    @property
+    def end_s(self) -> float:
+        return math.inf if self.duration_s is None else self.start_s + self.duration_s
+
+    def describe(self) -> str:
+        """One line for the event log: ``cf3: link-loss for 3 s (fault cf3:link-loss@20s+3s)``."""
+        what = self.kind if self.value is None else f"{self.kind} = {self.value:g}"
+        span = "" if self.duration_s is None else f" for {self.duration_s:g} s"
+        return f"{self.drone}: {what}{span} (fault {self.spec})"
+
+
+class FaultPlan:
+    """The faults of one dry run, in start order; ``due`` hands each out once."""
+
+    def __init__(self, events: Iterable[FaultEvent] = ()) -> None:
+        self.events: tuple[FaultEvent, ...] = tuple(sorted(events, key=lambda e: e.start_s))
+        self._next = 0
+
+    def __len__(self) -> int:
+        return len(self.events)
+
+    def due(self, mission_s: float) -> list[FaultEvent]:
+        """The faults that start at or before ``mission_s`` and were not handed out yet."""
+        out = []
+        while self._next < len(self.events) and self.events[self._next].start_s <= mission_s:
+            out.append(self.events[self._next])
+            self._next += 1
+        return out
+
+    @classmethod
+    def parse(cls, specs: Sequence[str], drones: Sequence[str], *,
+              prog: str = "cfswarm fly") -> FaultPlan:
+        """Parse ``--faults`` values (each may hold several specs separated by commas).
+
+        Raises UsageError naming the spec and what is wrong with it.
+        """
+        events: list[FaultEvent] = []
+        for text in specs:
+            for spec in (s.strip() for s in text.split(",")):
+                if spec:
+                    events.extend(_parse_one(spec, drones, prog))
+        return cls(events)
+
+
+def _parse_one(spec: str, drones: Sequence[str], prog: str) -> list[FaultEvent]:
+    def bad(why: str) -> UsageError:
+        return UsageError(f"--faults {spec!r}: {why}", prog=prog)
+
+    match = _SPEC.match(spec)
+    if match is None:
+        raise bad("expected DRONE:KIND[=VALUE]@START[+DURATION], e.g. cf3:link-loss@20s+3s")
+    drone, kind = match["drone"], match["kind"]
+    if kind not in KINDS:
+        raise bad(f"unknown fault {kind!r}; known: {', '.join(KINDS)}")
+    if drone != "*" and drone not in drones:
+        raise bad(f"no drone {drone!r} in the fleet (drones: {', '.join(drones)})")
+    unit, has_duration = KINDS[kind]
+    value = _value(match["value"], unit, kind, bad)
+    start = _seconds(match["start"], "start", bad)
+    duration = None
+    if match["duration"] is not None:
+        if not has_duration:
+            raise bad(f"{kind} happens at one time and takes no +DURATION")
+        duration = _seconds(match["duration"], "duration", bad)
+        if duration == 0.0:
+            raise bad("a duration must be > 0")
+    targets = list(drones) if drone == "*" else [drone]
+    return [FaultEvent(d, kind, start, duration, value, spec) for d in targets]
+
+
+def _value(text: str | None, unit: str | None, kind: str,
+           make: Callable[[str], UsageError]) -> float | None:
+    if unit is None:
+        if text is not None:
+            raise make(f"{kind} takes no value")
+        return None
+    if text is None:
+        example = "3.3V" if unit == "V" else "0.3"
+        raise make(f"{kind} needs a value, e.g. {kind}={example}")
+    number = text.strip()
+    if unit and number.upper().endswith(unit.upper()):
+        number = number[: -len(unit)]
+    try:
+        value = float(number)
+    except ValueError:
+        raise make(f"{kind}: {text!r} is not a number{' of ' + unit if unit else ''}") from None
+    if kind == "battery" and not 2.5 <= value <= 4.3:
+        raise make(f"battery {value:g} V is not a LiPo cell voltage (2.5-4.3 V)")
+    if kind == "packet-loss" and not 0.0 <= value <= 1.0:
+        raise make(f"packet-loss {value:g} is not a probability (0-1)")
+    return value
+
+
+def _seconds(text: str, what: str, make: Callable[[str], UsageError]) -> float:
+    match = _SECONDS.match(text.strip())
+    if match is None:
+        raise make(f"{what} {text!r} is not a time in seconds (e.g. 20s)")
+    return float(match["number"])
