@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 
 from cfswarm.clock import Clock, RealClock, SteppedClock
 from cfswarm.config.fleet import FleetConfig, MocapConfig
@@ -123,6 +124,23 @@ class MockPoseSource(QueuedSource):
         self._poll_lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._hidden: dict[str, tuple[int, int]] = {}
+        """Body → [from, until) sample times (ns) in which the mocap does not see it."""
+
+    def hide(self, body: str, from_ns: int, until_ns: int | None = None) -> None:
+        """Leave ``body`` out of every sample taken in [``from_ns``, ``until_ns``) (None: for
+        good), as a mocap whose cameras lost the body's markers would: the fault
+        ``mocap-loss`` of ``cfswarm fly --mock --faults``. Samples already taken are kept."""
+        with self._poll_lock:
+            self._hidden[body] = (from_ns, until_ns if until_ns is not None else 2**63 - 1)
+
+    def _visible(self, names: tuple[str, ...], t_ns: int) -> NDArray[np.bool_]:
+        """(n,) False for the bodies hidden at sample time ``t_ns``."""
+        if not self._hidden:
+            return np.ones(len(names), dtype=bool)
+        never = (0, 0)
+        return np.array([not (self._hidden.get(b, never)[0] <= t_ns < self._hidden.get(b, never)[1])
+                         for b in names], dtype=bool)
 
     @classmethod
     def from_config(cls, mocap: MocapConfig, truth: Truth, clock: Clock | None = None,
@@ -214,6 +232,7 @@ class MockPoseSource(QueuedSource):
         noisy = p + self._rng.normal(0.0, self.settings.noise_m, size=(n, 3))
         keep = self._rng.random(n) >= self.settings.dropout
         t_ns = self.sample_time_ns(k)
+        keep &= self._visible(names, t_ns)
         arrival = t_ns + self._latency_ns
         bodies = tuple(b for b, kept in zip(names, keep, strict=True) if kept)
         raw_p, raw_q = noisy[keep], q[keep]

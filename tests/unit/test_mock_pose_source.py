@@ -292,3 +292,19 @@ def test_reopening_starts_afresh(clock: SteppedClock) -> None:
         frames = run(source, clock, 0.05)
     assert [f.frame_number for f in frames] == [103]  # sampled at 1.03 s, arrived at 1.08 s
     assert frames[0].arrival_ns == 1080 * MS
+
+
+def test_a_hidden_body_is_left_out_of_the_samples_in_its_window() -> None:
+    """The ``mocap-loss`` fault: the body is missing from [from, until), seen again after."""
+    clock = SteppedClock()
+    truth = {"cf1": Pose.at(0.0, 0.0, 0.5), "cf2": Pose.at(1.0, 0.0, 0.5)}
+    source = MockPoseSource(lambda: truth, clock=clock, rate_hz=100.0)
+    source.hide("cf2", from_ns=20_000_000, until_ns=50_000_000)
+    seen: list[tuple[str, ...]] = []
+    with source:
+        for _ in range(7):
+            frame = source.next_frame(0.0)
+            assert frame is not None
+            seen.append(frame.bodies)
+            clock.advance(10_000_000)
+    assert seen == [("cf1", "cf2")] * 2 + [("cf1",)] * 3 + [("cf1", "cf2")] * 2
