@@ -1,0 +1,53 @@
+"""The live view: every drone's line, values coloured by the fleet's thresholds, warnings shown."""
+
+from __future__ import annotations
+
+from rich.console import Console
+
+from cfswarm.station.live_view import DroneStatus, FlightSnapshot, Thresholds, render
+
+
+def draw(snapshot: FlightSnapshot) -> tuple[str, Console]:
+    console = Console(width=120, record=True, color_system="truecolor", force_terminal=True)
+    console.print(render(snapshot, Thresholds(battery_warning_v=3.5, battery_critical_v=3.3,
+                                              mocap_timeout_s=0.25)))
+    return console.export_text(clear=False), console
+
+
+def snapshot(**changes: object) -> FlightSnapshot:
+    drones = [DroneStatus("cf01", "flying", 3.92, 0.97, 0.012, 101.4, 0.21),
+              DroneStatus("cf02", "landing", 3.41, 0.55, 0.180, 88.0, 0.05, "landing: battery"),
+              DroneStatus("cf03", "hover", 3.21, 0.0, 0.900, None, None, "mocap lost"),
+              DroneStatus("cf04", "connecting")]
+    base = dict(fleet="lab-six", phase="mission", mission_s=42.0, mission_length_s=270.0,
+                mocap_rate_hz=99.7, drones=drones, warnings=["cf02: battery 3.41 V below 3.50 V"],
+                mock=True)
+    base.update(changes)
+    return FlightSnapshot(**base)  # type: ignore[arg-type]
+
+
+def test_every_drone_and_value_is_shown() -> None:
+    text, _ = draw(snapshot())
+    for expected in ("lab-six", "(mock)", "phase mission", "mission   42.0 / 270 s",
+                     "mocap  99.7 Hz", "cf01", "3.92", "97%", "12", "101.4", "0.21",
+                     "landing: battery", "never", "cf02: battery 3.41 V below 3.50 V",
+                     "Ctrl-C: all land"):
+        assert expected in text, expected
+
+
+def test_colours_follow_the_thresholds() -> None:
+    _, console = draw(snapshot())
+    lines = console.export_text(styles=True).splitlines()
+    line = {name: next(row for row in lines if name in row) for name in ("cf01", "cf02", "cf03")}
+    red, yellow, green = "\x1b[1;31m", "\x1b[33m", "\x1b[32m"
+    assert green in line["cf01"] and red not in line["cf01"]
+    assert line["cf02"].count(yellow) >= 3  # battery, link and pose age all in warning
+    assert red not in line["cf02"]
+    assert line["cf03"].count(red) == 3  # battery below critical, link lost, pose too old
+
+
+def test_only_the_newest_warnings_are_kept() -> None:
+    warnings = [f"warning {i}" for i in range(10)]
+    text, _ = draw(snapshot(warnings=warnings, mission_length_s=None))
+    assert "warning 9" in text and "warning 4" in text and "warning 3" not in text
+    assert "mission   42.0 s" in text
