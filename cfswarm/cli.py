@@ -22,6 +22,10 @@ COMMAND_MODULES: tuple[str, ...] = (
     "cfswarm.commands.field",
     "cfswarm.commands.mock_server",
     "cfswarm.commands.mocap",
+    "cfswarm.commands.scan",
+    "cfswarm.commands.status",
+    "cfswarm.commands.reboot",
+    "cfswarm.commands.param",
 )
 
 
