@@ -5,14 +5,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 from cfswarm.commands._args import non_negative_int, positive_float, positive_int
-from cfswarm.config import load_fleet
+from cfswarm.config import FleetConfig, load_fleet
 from cfswarm.errors import UsageError
 from cfswarm.field import load_field
 from cfswarm.method.params import MODULATIONS, alignment_preset_name, with_alignment
-from cfswarm.sim.simulator import ParticleSim, SimSettings
+from cfswarm.sim.simulator import ParticleSim, SimResult, SimSettings
+
+_DEFAULT_RECORDING = Path("")
+"""``--record`` without a path: the fleet's default recording path."""
 
 NAME = "sim"
 HELP = "simulate the fleet's method with point agents (fast, deterministic for a seed)"
@@ -36,6 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print exactly one JSON object with the run's metrics")
     parser.add_argument("--plot", type=Path, metavar="PNG",
                         help="write trajectories over the field and metrics over time")
+    parser.add_argument("--record", type=Path, nargs="?", const=_DEFAULT_RECORDING,
+                        metavar="PATH", help="record the run as a flight recording (MCAP); "
+                        "default path: the fleet's recording folder")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,10 +67,13 @@ def run(args: argparse.Namespace) -> int:
         collision_distance_m=fleet.sim.collision_distance_m,
     )
     sim = ParticleSim(params, field, fleet.arena, settings)
-    result = sim.run()
-    summary = {**result.summary, "fleet": str(fleet.path),
-               "field": str(field.source) if field.source else None,
-               "preset": preset_name}
+    extra = {"fleet": str(fleet.path), "field": str(field.source) if field.source else None,
+             "preset": preset_name}
+    if args.record is None:
+        result = sim.run()
+    else:
+        result = _run_recorded(sim, fleet, args, extra)
+    summary = {**result.summary, **extra}
     if args.plot is not None:
         from cfswarm.sim.plots import plot_run  # matplotlib only when asked for
 
@@ -75,6 +86,48 @@ def run(args: argparse.Namespace) -> int:
         if args.plot is not None:
             print(f"plot written to {args.plot}")
     return 0
+
+
+def _run_recorded(sim: ParticleSim, fleet: FleetConfig, args: argparse.Namespace,
+                  extra: dict[str, Any]) -> SimResult:
+    """``sim.run()`` with every step recorded (the results are the same as without)."""
+    from cfswarm.clock import SteppedClock
+    from cfswarm.record import Recorder, default_recording_path
+    from cfswarm.sim.recording import SimRecorder, agent_altitudes_m, agent_names
+
+    path = (default_recording_path(fleet, datetime.now(UTC)) if args.record is _DEFAULT_RECORDING
+            else args.record)
+    names = agent_names(fleet, sim.agents)
+    clock = SteppedClock(0)
+    recorder = Recorder(path, fleet=fleet, command_line=_command_line(args, path), clock=clock)
+    try:
+        observer = SimRecorder(recorder, sim, names, agent_altitudes_m(fleet, names), clock)
+        s = sim.settings
+        observer.start({"agents": s.agents, "duration_s": s.duration_s, "seed": s.seed,
+                        "collision_distance_m": s.collision_distance_m,
+                        "method": sim.params.modulation, "alignment": sim.params.alignment,
+                        "dt_s": sim.params.dt_s, **extra})
+        result = sim.run()
+        observer.finish({**result.summary, **extra})
+    finally:
+        recorder.close()
+    print(f"recording written to {path}", file=sys.stderr if args.json else sys.stdout)
+    return result
+
+
+def _command_line(args: argparse.Namespace, path: Path) -> list[str]:
+    """The command as it could be typed again (the recording's metadata)."""
+    argv = ["cfswarm", "sim", str(args.fleet)]
+    for flag, value in (("--agents", args.agents), ("--method", args.method),
+                        ("--field", args.field), ("--duration", args.duration),
+                        ("--seed", args.seed), ("--plot", args.plot)):
+        if value is not None:
+            argv += [flag, str(value)]
+    if args.alignment is not None:
+        argv.append("--alignment" if args.alignment else "--no-alignment")
+    if args.json:
+        argv.append("--json")
+    return [*argv, "--record", str(path)]
 
 
 def _title(summary: dict[str, object]) -> str:

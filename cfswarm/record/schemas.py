@@ -28,7 +28,7 @@ from google.protobuf.descriptor import (  # type: ignore[import-untyped, unused-
 )
 from google.protobuf.message import Message  # type: ignore[import-untyped, unused-ignore]
 
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"
 """Bumped when a schema changes incompatibly (metadata ``cfswarm.format``)."""
 LIBRARY_PREFIX = "cfswarm"
 """Every cfswarm recording's MCAP header library starts with this."""
@@ -80,7 +80,6 @@ def split_drone_topic(topic: str) -> tuple[str, str] | None:
 
 _NUM = {"type": ["number", "null"]}
 _VEC2 = {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2}
-_ROWS = {"type": "array", "items": {"type": "array", "items": _NUM}}
 _INT_OR_NULL = {"type": ["integer", "null"]}
 
 
@@ -91,16 +90,21 @@ def _object(description: str, properties: dict[str, Any], required: list[str] | 
             "required": list(properties) if required is None else required}
 
 
+_PACKED = {"type": "string", "contentEncoding": "base64",
+           "description": "float64 little-endian, row-major, one row per body; NaN where not "
+                          "finite"}
+
 JSON_SCHEMAS: dict[str, dict[str, Any]] = {
     "cfswarm.MocapFrame": _object(
         "One mocap frame as it arrived. Raw values in the named convention's units and order; "
-        "arena values in metres, quaternions x, y, z, w; null where not finite.",
+        "arena values in metres, quaternions x, y, z, w; each array base64 of float64 "
+        "little-endian (format 2; format 1 used nested lists, null = NaN).",
         {"arrival_ns": {"type": "integer", "description": "station monotonic clock, ns"},
          "frame_number": _INT_OR_NULL, "system_time_us": _INT_OR_NULL,
          "convention": {"type": "string"},
          "bodies": {"type": "array", "items": {"type": "string"}},
-         "raw_positions": _ROWS, "raw_orientations": _ROWS,
-         "positions_m": _ROWS, "quaternions_xyzw": _ROWS,
+         "raw_positions": _PACKED, "raw_orientations": _PACKED,
+         "positions_m": _PACKED, "quaternions_xyzw": _PACKED,
          "valid": {"type": "array", "items": {"type": "boolean"}}}),
     "cfswarm.Tracking": _object(
         "The tracking check of one frame: a status per drone (0 tracked, 1 missing, 2 invalid, "

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import collections
 import json
+import struct
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -23,6 +24,9 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any, Self
 
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from cfswarm.arena import Arena
@@ -40,13 +44,86 @@ from cfswarm.record.errors import RecordingError
 DEFAULT_QUEUE_LIMIT = 65_536
 """Queued calls before new ones are dropped: about 25 s of a 50-drone flight (~2 700 calls/s,
 ~7 700 messages/s), at most ~100 MB of queued frames, views and setpoints."""
-_POLL_S = 0.02
-"""How often the writer thread drains the queue (real time)."""
+_POLL_S = 0.1
+"""How often the writer thread drains the queue (real time); a flush request or ``close`` wakes
+it at once. Draining in larger batches costs less CPU per message."""
 _DROP_REPORT_S = 1.0
 """At most one "dropped messages" event per this period."""
 
 # queue item: (kind, log time ns, drone or None, payload)
 _Item = tuple[str, int, str | None, Any]
+
+_MESSAGE_OPCODE = int(Opcode.MESSAGE)
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""A Message record up to its data: opcode, record length, channel id, sequence, log time,
+publish time (MCAP spec, little-endian)."""
+
+
+class _PackedIndex(MessageIndex):
+    """A chunk's message index written with one ``struct.pack`` (not two calls per message)."""
+
+    def write(self, stream: RecordBuilder) -> None:
+        count = len(self.records)
+        flat = [v for record in self.records for v in record]
+        stream.write(struct.pack(f"<BQHI{2 * count}Q", int(Opcode.MESSAGE_INDEX),
+                                 6 + 16 * count, self.channel_id, 16 * count, *flat))
+
+
+class _MessageAdder:
+    """``Writer.add_message`` without its per-message Python overhead (~6 µs → ~1.5 µs).
+
+    Writes each Message record straight into mcap-python's open chunk and keeps its chunk
+    message index and the file statistics as ``add_message`` would; chunks, indexes, CRCs and
+    the summary stay mcap-python's. It relies on that writer's private state (1.x): when that is
+    not there (another version) every message goes through ``add_message`` instead.
+    """
+
+    def __init__(self, writer: Writer, chunk_size: int) -> None:
+        self._writer = writer
+        self._chunk_size = chunk_size
+        self._chunks: Any = getattr(writer, "_Writer__chunk_builder", None)
+        self._stats: Any = getattr(writer, "_Writer__statistics", None)
+        self._finalize: Callable[[], None] | None = getattr(
+            writer, "_Writer__maybe_finalize_chunk", None)
+        record_writer = getattr(self._chunks, "record_writer", None)
+        self.fast = (self._finalize is not None
+                     and all(hasattr(self._chunks, a) for a in (
+                         "message_indices", "num_messages", "message_start_time",
+                         "message_end_time"))
+                     and hasattr(record_writer, "_buffer")
+                     and all(hasattr(self._stats, a) for a in (
+                         "channel_message_counts", "message_count", "message_start_time",
+                         "message_end_time")))
+
+    def add(self, channel_id: int, t_ns: int, data: bytes, sequence: int) -> None:
+        if not self.fast:
+            self._writer.add_message(channel_id, t_ns, data, t_ns, sequence)
+            return
+        chunks, stats = self._chunks, self._stats
+        buffer = chunks.record_writer._buffer  # replaced by a new one at every chunk's end
+        offset = buffer.tell()
+        buffer.write(_MESSAGE_HEAD.pack(_MESSAGE_OPCODE, 22 + len(data), channel_id, sequence,
+                                        t_ns, t_ns))
+        buffer.write(data)
+        index = chunks.message_indices.get(channel_id)
+        if index is None:
+            index = chunks.message_indices[channel_id] = _PackedIndex(channel_id=channel_id,
+                                                                      records=[])
+        index.records.append((t_ns, offset))
+        if chunks.num_messages == 0 or t_ns < chunks.message_start_time:
+            chunks.message_start_time = t_ns
+        if t_ns > chunks.message_end_time:
+            chunks.message_end_time = t_ns
+        chunks.num_messages += 1
+        if stats.message_count == 0 or t_ns < stats.message_start_time:
+            stats.message_start_time = t_ns
+        if t_ns > stats.message_end_time:
+            stats.message_end_time = t_ns
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        if offset + _MESSAGE_HEAD.size + len(data) > self._chunk_size:  # as add_message would
+            assert self._finalize is not None
+            self._finalize()
 
 
 @dataclass
@@ -64,6 +141,8 @@ class RecorderStats:
     """Calls made after ``close``."""
     flushes: int = 0
     last_error: str | None = None
+    writer_cpu_s: float = 0.0
+    """CPU time the writer thread has used (``time.thread_time``), seconds."""
 
     @property
     def dropped_total(self) -> int:
@@ -113,6 +192,7 @@ class Recorder:
         self._closed = False
         self._close_lock = threading.Lock()
         self._stop = threading.Event()
+        self._wake = threading.Event()
         self._flushed = threading.Condition(self._stats_lock)
         self._failure: str | None = None
         self._start_clock_ns = clock.now_ns()
@@ -124,6 +204,10 @@ class Recorder:
             if self._owns_stream:
                 self._stream.close()
             raise
+        self._adder = _MessageAdder(self._writer, chunk_size)
+        self._pose_topics: dict[str, str] = {}
+        self._written = 0
+        """Messages written and not yet counted in the stats (counted once per drain)."""
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._sequence: collections.Counter[int] = collections.Counter()
@@ -189,7 +273,8 @@ class Recorder:
             s = self._stats
             return RecorderStats(queued=len(self._queue), messages=s.messages,
                                  dropped=dict(s.dropped), rejected=s.rejected, late=s.late,
-                                 flushes=s.flushes, last_error=s.last_error)
+                                 flushes=s.flushes, last_error=s.last_error,
+                                 writer_cpu_s=s.writer_cpu_s)
 
     @property
     def start_clock_ns(self) -> int:
@@ -199,6 +284,7 @@ class Recorder:
         """Have everything queued so far flushed to the file soon (does not wait; never dropped)."""
         if not self._closing:
             self._queue.append(("flush", 0, None, None))
+            self._wake.set()
 
     def flush(self, timeout_s: float) -> bool:
         """Wait until everything queued before this call is in the file; False on timeout.
@@ -209,6 +295,7 @@ class Recorder:
             return False
         done = threading.Event()
         self._queue.append(("flush", 0, None, done))
+        self._wake.set()
         return done.wait(timeout_s)
 
     def wait_flushed(self, flushes: int, timeout_s: float) -> bool:
@@ -226,6 +313,7 @@ class Recorder:
             first = not self._closed
             self._closed = self._closing = True
         self._stop.set()
+        self._wake.set()
         self._thread.join(timeout_s)
         if not first:
             return
@@ -244,6 +332,7 @@ class Recorder:
     # --- writer thread ----------------------------------------------------------------------
 
     def _run(self) -> None:
+        cpu_start = time.thread_time()
         try:
             self._writer.start(profile="", library=meta.library_string())
             self._write_start_records()
@@ -251,9 +340,12 @@ class Recorder:
             last_drop_report = 0.0
             reported_drops = 0
             while True:
-                stopping = self._stop.wait(_POLL_S)
+                self._wake.wait(_POLL_S)
+                self._wake.clear()
+                stopping = self._stop.is_set()
                 self._drain()
                 now = time.monotonic()
+                self._stats.writer_cpu_s = time.thread_time() - cpu_start
                 stats = self.stats()
                 drops = stats.dropped_total
                 if drops > reported_drops and now - last_drop_report >= _DROP_REPORT_S:
@@ -275,6 +367,7 @@ class Recorder:
                 self._stats.last_error = self._failure
         finally:
             self._closing = True
+            self._stats.writer_cpu_s = time.thread_time() - cpu_start
             if self._owns_stream:
                 try:
                     self._stream.close()
@@ -282,12 +375,24 @@ class Recorder:
                     self._failure = self._failure or f"closing: {exc}"
 
     def _flush(self) -> None:
+        self._count_written()
         self._writer.flush()  # type: ignore[no-untyped-call]
         with self._flushed:
             self._stats.flushes += 1
             self._flushed.notify_all()
 
     def _drain(self) -> None:
+        try:
+            self._drain_queue()
+        finally:
+            self._count_written()
+
+    def _count_written(self) -> None:
+        with self._stats_lock:
+            self._stats.messages += self._written
+        self._written = 0
+
+    def _drain_queue(self) -> None:
         queue = self._queue
         while queue:
             kind, t_ns, drone, payload = queue.popleft()
@@ -318,22 +423,25 @@ class Recorder:
     def _add(self, topic: str, kind: sch.ChannelKind, t_ns: int, data: bytes) -> None:
         if t_ns < 0:
             raise ValueError(f"{topic}: negative log time {t_ns} ns")
-        channel_id = self._channel(topic, kind)
-        self._writer.add_message(channel_id, t_ns, data, t_ns, self._sequence[channel_id])
-        self._sequence[channel_id] += 1
+        channel_id = self._channel_ids.get(topic) or self._channel(topic, kind)
+        sequence = self._sequence[channel_id]
+        self._adder.add(channel_id, t_ns, data, sequence)
+        self._sequence[channel_id] = sequence + 1
         self._topic_counts[topic] += 1
-        with self._stats_lock:
-            self._stats.messages += 1
+        self._written += 1
 
     def _write_mocap(self, t_ns: int, _drone: str | None, frame: MocapFrame) -> None:
         self._add(sch.MOCAP_TOPIC, sch.MOCAP, t_ns, msg.encode_mocap_frame(frame))
 
     def _write_poses(self, t_ns: int, _drone: str | None, frame: TrackedFrame) -> None:
-        tracked = frame.tracked
-        for i, drone in enumerate(frame.drones):
-            if tracked[i]:
-                self._add(sch.pose_topic(drone), sch.POSE, t_ns,
-                          msg.encode_pose(t_ns, frame.positions_m[i], frame.quaternions_xyzw[i]))
+        if t_ns < 0:
+            raise ValueError(f"poses: negative log time {t_ns} ns")
+        topics = self._pose_topics
+        for drone, data in msg.encode_poses(frame):
+            topic = topics.get(drone)
+            if topic is None:
+                topic = topics[drone] = sch.pose_topic(drone)
+            self._add(topic, sch.POSE, t_ns, data)
         self._add(sch.TF_TOPIC, sch.TF, t_ns, msg.encode_transforms(frame))
         self._add(sch.TRACKING_TOPIC, sch.TRACKING, t_ns, msg.encode_tracking(frame))
 
@@ -393,6 +501,7 @@ class Recorder:
         self._writer.add_attachment(create_ns, self._start_clock_ns, path.name, media_type, data)
 
     def _write_end_records(self) -> None:
+        self._count_written()
         s = self.stats()
         end_clock_ns = self._clock.now_ns()
         if s.dropped_total or s.rejected or s.late:
@@ -400,6 +509,7 @@ class Recorder:
                 "recorder", f"{s.dropped_total} items dropped (queue full: "
                 f"{_by_kind(s.dropped) or 'none'}), {s.rejected} rejected ({s.last_error}), "
                 f"{s.late} after close", level="warning"))
+            self._count_written()
             s = self.stats()
         self._writer.add_metadata("cfswarm.stats", {
             "messages": str(s.messages), "dropped": json.dumps(s.dropped),

@@ -20,7 +20,7 @@ from cfswarm.arena import Arena
 from cfswarm.field import ScalarField
 from cfswarm.method import MethodParams, StepResult, swarm_step
 from cfswarm.sim.start import start_headings, start_positions
-from cfswarm.spatial.edges import FloatArray
+from cfswarm.spatial.edges import Edges, FloatArray
 from cfswarm.spatial.neighbours import edges_within
 
 END_FRACTION = 0.2
@@ -63,6 +63,27 @@ class SimResult:
     trace: SimTrace
 
 
+@dataclass(frozen=True)
+class StepRecord:
+    """What one step saw and did, for an observer (the recorder): arena frame, metres, radians.
+
+    ``positions_m`` (n, 2) and ``heading_rad`` (n,) are from before the step (what the views were
+    built from), ``sensed`` (n,) the values the agents sensed, ``edges`` the neighbour edges,
+    ``result`` the method's parts, ``new_collisions`` (c, 2) the pairs i < j that came into
+    collision distance this step, ``wall_contacts`` (w,) the agents a wall stopped.
+    """
+
+    index: int
+    time_s: float
+    positions_m: FloatArray
+    heading_rad: FloatArray
+    sensed: FloatArray
+    edges: Edges
+    result: StepResult
+    new_collisions: np.ndarray
+    wall_contacts: np.ndarray
+
+
 class CollisionCounter:
     """Counts collision events: a pair entering the collision distance counts once per contact."""
 
@@ -71,10 +92,14 @@ class CollisionCounter:
         self._touching = np.empty(0, dtype=np.int64)
         self.events = 0
 
-    def update(self, pair_i: np.ndarray, pair_j: np.ndarray) -> None:
+    def update(self, pair_i: np.ndarray, pair_j: np.ndarray) -> np.ndarray:
+        """Count the pairs new in contact; returns their keys i·n + j (n agents, i < j)."""
         keys = np.sort(pair_i.astype(np.int64) * self._agents + pair_j)
-        self.events += int(np.count_nonzero(~np.isin(keys, self._touching, assume_unique=True)))
+        new = ~np.isin(keys, self._touching, assume_unique=True)
+        self.events += int(np.count_nonzero(new))
         self._touching = keys
+        new_keys: np.ndarray = keys[new]
+        return new_keys
 
 
 class ParticleSim:
@@ -100,6 +125,8 @@ class ParticleSim:
         self.steps = 0
         self.wall_contacts = 0
         self.collisions = CollisionCounter(len(self.positions_m))
+        self.observer: Callable[[StepRecord], None] | None = None
+        """Called after every step with what it saw and did (e.g. the recorder); None: off."""
 
     @property
     def agents(self) -> int:
@@ -116,7 +143,8 @@ class ParticleSim:
         half = len(edges.owner) // 2
         d = edges.distance_m[:half]
         close = d < self.settings.collision_distance_m
-        self.collisions.update(edges.owner[:half][close], edges.owner[half:][close])
+        new_contacts = self.collisions.update(edges.owner[:half][close],
+                                              edges.owner[half:][close])
         min_d = float(d.min()) if half else metrics.min_distance(self.positions_m)
 
         moved = self.positions_m + result.velocity_m_s * p.dt_s
@@ -124,6 +152,11 @@ class ParticleSim:
         if outside.any():  # perfect motion, but a wall is a wall
             self.wall_contacts += int(outside.sum())
             moved = self.arena.clip(moved)
+        if self.observer is not None:
+            self.observer(StepRecord(self.steps, self.time_s, self.positions_m, self.heading_rad,
+                                     sensed, edges, result,
+                                     np.column_stack(np.divmod(new_contacts, self.agents)),
+                                     np.flatnonzero(outside)))
         self.positions_m = moved
         self.heading_rad = result.heading_rad
         self.steps += 1

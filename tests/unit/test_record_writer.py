@@ -28,6 +28,7 @@ from cfswarm.mocap.source import MocapFrame, make_frame
 from cfswarm.mocap.tracking import Tracker
 from cfswarm.record import Recorder, RecordingError, default_recording_path, open_recording
 from cfswarm.record.reader import Recording
+from cfswarm.record.schemas import FORMAT_VERSION
 
 REPO = Path(__file__).resolve().parents[2]
 DRONES = ("cf1", "cf2", "cf3")
@@ -150,7 +151,7 @@ def test_decoded_content_equals_what_was_recorded(recorded: Recording, fleet: Fl
 def test_metadata_and_attachments(recorded: Recording, fleet: FleetConfig) -> None:
     info = recorded.metadata["cfswarm"]
     assert json.loads(info["command_line"]) == ["cfswarm", "fly", "fleet.yaml"]
-    assert info["fleet_name"] == fleet.name and info["format"] == "1"
+    assert info["fleet_name"] == fleet.name and info["format"] == FORMAT_VERSION == "2"
     for key in ("cfswarm_version", "cflib_version", "mcap_version"):
         assert info[key] and info[key] != "not installed"
     assert int(info["start_clock_ns"]) == 1_000_000_000
