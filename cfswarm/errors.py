@@ -9,7 +9,9 @@
     │                       broadcaster, clashing packed-broadcast ids)
     ├── RecordingError      a recording that is missing, empty, not MCAP, truncated or not
     │                       cfswarm's
-    └── ControllerError     controller processes cannot be started (names the drones)
+    ├── ControllerError     controller processes cannot be started (names the drones)
+    └── RadioError          the radio links cannot be brought up as asked: no Crazyradio, too few
+                            drones answered, a wrong radio.require (names drones and URIs)
 """
 
 from __future__ import annotations
@@ -90,3 +92,11 @@ class RecordingError(CfswarmError):
 
 class ControllerError(CfswarmError):
     """The controller processes cannot be started; the message names the drones."""
+
+
+class RadioError(CfswarmError):
+    """The radio links cannot be brought up as asked: no Crazyradio, a missing dongle, too few
+    drones answered, a wrong start-up policy, an unknown drone; the message names drones and
+    URIs."""
+
+    exit_code = 4

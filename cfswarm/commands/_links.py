@@ -32,7 +32,7 @@ from cflib.crazyflie import Crazyflie
 from cfswarm.clock import RealClock
 from cfswarm.commands._args import positive_float
 from cfswarm.config import DroneConfig, FleetConfig
-from cfswarm.errors import CfswarmError, UsageError
+from cfswarm.errors import RadioError, UsageError
 
 DEFAULT_TIMEOUT_S = 10.0
 """How long a drone gets to answer and send its TOCs (s); the first download takes seconds."""
@@ -41,12 +41,6 @@ EXIT_NOT_ALL = 1
 """Exit status when some drones did not answer (the others' results are still printed)."""
 
 _CLOSE_JOIN_S = 3.0
-
-
-class RadioError(CfswarmError):
-    """No Crazyradio can be used (none plugged in, or USB not accessible)."""
-
-    exit_code = 2
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from rich.table import Table
 
 from cfswarm.commands import _links
 from cfswarm.config import load_fleet
-from cfswarm.errors import UsageError
+from cfswarm.errors import RadioError, UsageError
 
 NAME = "scan"
 HELP = "list the Crazyradios and the drones that answer (with a fleet: their firmware)"
@@ -79,7 +79,7 @@ def _scan_radios(as_json: bool) -> int:
         # other drivers (UDP, TCP) are left out
         found = [uri for uri, _ in RadioDriver().scan_interface(None)]
     except Exception as exc:
-        raise _links.RadioError(f"Crazyradio {serials[0]}: scan failed ({exc})") from None
+        raise RadioError(f"Crazyradio {serials[0]}: scan failed ({exc})") from None
     if as_json:
         print(json.dumps({"dongles": [{"index": i, "serial": s} for i, s in enumerate(serials)],
                           "scanned_dongle": 0, "address": "E7E7E7E7E7", "found": found},

@@ -108,11 +108,11 @@ def test_scan_without_fleet_lists_dongles_and_drones_at_the_default_address(
     assert doc["found"] == ["radio://0/80/2M"]  # only the drone at E7E7E7E7E7, only at 2M
 
 
-def test_scan_without_a_crazyradio_is_one_line_and_exit_2(
+def test_scan_without_a_crazyradio_is_one_line_and_exit_4(
         capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(cf_crazyradio, "_find_devices", lambda serial=None: [])
     status, out, err = _run(capsys, "scan")
-    assert (status, out) == (2, "")
+    assert (status, out) == (4, "")
     assert err == ["cfswarm: no Crazyradio found (is the dongle plugged in?)"]
 
 
@@ -121,7 +121,7 @@ def test_fleet_commands_without_a_crazyradio_say_so_once(
     monkeypatch.setattr(cf_crazyradio, "_find_devices", lambda serial=None: [])
     for argv in (["status", FLEET], ["reboot", FLEET], ["param", "get", FLEET, "pm.lowVoltage"]):
         status, out, err = _run(capsys, *argv)
-        assert (status, out) == (2, "")
+        assert (status, out) == (4, "")
         assert err == ["cfswarm: no Crazyradio found (is the dongle plugged in?)"]
 
 

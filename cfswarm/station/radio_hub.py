@@ -1,0 +1,398 @@
+"""Radio hubs: the cflib links of the fleet, one hub per Crazyradio (plus one for udp:// links).
+
+A Crazyradio cannot be shared between OS processes. The hubs are threads of the station process,
+and only this process opens the dongles, so that rule holds; cflib runs one thread per dongle
+anyway, and the mock world must be one process to simulate the swarm.
+
+Each :class:`RadioHub` holds its drones' :class:`~cfswarm.station.radio_link.DroneLink` s and
+runs two threads: a sender that, every control step, sends each streaming drone the newest
+setpoint handed over by :meth:`RadioHub.hand` (a latest-value mailbox: the caller never waits on
+the radio), and a reconnector that, when cflib reports a link lost, tries to bring it back
+(bounded attempts) while the other drones go on. A setpoint older than ``max_setpoint_age_s`` is
+replaced by a hold (no horizontal motion, no yaw rate, same altitude) and counted.
+
+:class:`RadioHubs` is the fleet's facade: parallel connection under a start-up policy
+(``require``: ``"all"``, ``"any"`` or a count), setpoints, the high-level operations the flight
+needs (arm, takeoff, land, stop, emergency stop, estimator reset), telemetry snapshots, the
+``Crazyflie`` objects for the position forwarder, and :meth:`RadioHubs.close`.
+
+High-level commands and setpoints of one hub share a lock: once ``land`` has told a drone's
+commander to hand over to the high-level commander (``send_notify_setpoint_stop``), no streamed
+setpoint follows that would take the priority back (firmware ``commander.c``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from cflib.crazyflie import Crazyflie
+
+from cfswarm.clock import Clock
+from cfswarm.config.fleet import DroneConfig, FleetConfig
+from cfswarm.station.radio_connect import (
+    ConnectReport,
+    RadioError,
+    Require,
+    SetpointStats,
+    check_require,
+    connect_all,
+    run_parallel,
+)
+from cfswarm.station.radio_link import DroneLink, Setpoint, SetpointMode
+from cfswarm.station.telemetry import Telemetry
+
+__all__ = ["ConnectReport", "RadioError", "RadioHub", "RadioHubs", "SetpointStats"]
+
+logger = logging.getLogger(__name__)
+
+NON_RADIO_HUB = "udp"
+"""The hub name of the drones that are not on a Crazyradio."""
+_IDLE_WAIT_S = 0.05
+
+
+@dataclass
+class _Counts:
+    sent: int = 0
+    held: int = 0
+    errors: int = 0
+    last_error: str | None = None
+    handover_last_ns: int | None = None
+    handover_max_ns: int = 0
+    send_max_ns: int = 0
+
+
+class RadioHub:
+    """The drones of one Crazyradio (``dongle`` as the URIs write it, or ``"udp"``)."""
+
+    def __init__(self, dongle: str, drones: Sequence[DroneConfig], clock: Clock, *,
+                 cache_dir: Path | str, connect_timeout_s: float = 10.0,
+                 telemetry_rate_hz: float = 10.0, setpoint_mode: SetpointMode = "hover",
+                 control_rate_hz: float | None = None, max_setpoint_age_s: float = 0.5,
+                 reconnect_attempts: int = 3, reconnect_interval_s: float = 1.0) -> None:
+        if setpoint_mode not in ("hover", "velocity"):
+            raise ValueError(f"setpoint mode must be hover or velocity, not {setpoint_mode!r}")
+        self.dongle = dongle
+        self._clock = clock
+        self.connect_timeout_s = connect_timeout_s
+        self.setpoint_mode: SetpointMode = setpoint_mode
+        rate = control_rate_hz or max((d.controller.rate_hz for d in drones), default=20.0)
+        self._period_ns = round(1e9 / rate)
+        self._max_age_ns = round(max_setpoint_age_s * 1e9)
+        self._reconnect_attempts = reconnect_attempts
+        self._reconnect_interval_s = reconnect_interval_s
+        self.links = {d.name: DroneLink(d, clock, cache_dir=cache_dir,
+                                        telemetry_rate_hz=telemetry_rate_hz) for d in drones}
+        self._mail: dict[str, tuple[Setpoint, int, bool]] = {}
+        self._mail_lock = threading.Lock()
+        self.io_lock = threading.Lock()
+        """Held around every send to this hub's drones (setpoints and high-level commands)."""
+        self._counts = {name: _Counts() for name in self.links}
+        self._stop = threading.Event()
+        self._wake = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.cycles = 0
+        self.missed_cycles = 0
+        for link in self.links.values():
+            link.cf.connection_lost.add_callback(lambda _uri, _msg: self._wake.set())
+
+    @property
+    def control_rate_hz(self) -> float:
+        return 1e9 / self._period_ns
+
+    def connected(self) -> list[DroneLink]:
+        return [link for link in self.links.values() if link.connected]
+
+    def drop(self, names: Iterable[str]) -> None:
+        """Forget drones that did not answer (their links are already closed)."""
+        for name in names:
+            self.links.pop(name, None)
+            self._counts.pop(name, None)
+
+    # -- setpoints ------------------------------------------------------------------------------
+
+    def hand(self, setpoints: Mapping[str, Setpoint], now_ns: int) -> None:
+        """The newest setpoints of some of this hub's drones; they stream from now on."""
+        with self._mail_lock:
+            for name, sp in setpoints.items():
+                self._mail[name] = (sp, now_ns, True)
+        for name in setpoints:
+            self.links[name].streaming = True
+
+    def send_due(self, now_ns: int) -> int:
+        """One control step: each streaming drone's newest setpoint; returns the number sent."""
+        with self._mail_lock:
+            mail = dict(self._mail)
+            for name, (sp, at_ns, _fresh) in mail.items():
+                self._mail[name] = (sp, at_ns, False)
+        sent = 0
+        for name, (sp, at_ns, fresh) in mail.items():
+            link = self.links.get(name)
+            if link is None or not link.streaming or not link.connected:
+                continue
+            held = self._max_age_ns > 0 and now_ns - at_ns > self._max_age_ns
+            if held:
+                sp = (0.0, 0.0, sp[2], 0.0)
+            counts = self._counts[name]
+            with self.io_lock:
+                if not link.streaming:
+                    continue
+                t0 = time.perf_counter_ns()
+                try:
+                    link.send_setpoint(sp, self.setpoint_mode)
+                except Exception as exc:  # a failed send is counted, not fatal
+                    counts.errors += 1
+                    counts.last_error = f"{type(exc).__name__}: {exc}"
+                    continue
+                send_ns = time.perf_counter_ns() - t0
+            counts.sent += 1
+            counts.held += held
+            counts.send_max_ns = max(counts.send_max_ns, send_ns)
+            if fresh:
+                handover = self._clock.now_ns() - at_ns
+                counts.handover_last_ns = handover
+                counts.handover_max_ns = max(counts.handover_max_ns, handover)
+            sent += 1
+        self.cycles += 1
+        return sent
+
+    def stop_streaming(self, names: Iterable[str]) -> None:
+        """Stop the low-level stream of ``names`` (call with :attr:`io_lock` held)."""
+        with self._mail_lock:
+            for name in names:
+                self._mail.pop(name, None)
+                if name in self.links:
+                    self.links[name].streaming = False
+
+    def stats(self) -> dict[str, SetpointStats]:
+        return {name: SetpointStats(
+            drone=name, sent=c.sent, held=c.held, errors=c.errors, last_error=c.last_error,
+            handover_last_ms=None if c.handover_last_ns is None else c.handover_last_ns / 1e6,
+            handover_max_ms=c.handover_max_ns / 1e6, send_max_ms=c.send_max_ns / 1e6)
+            for name, c in self._counts.items()}
+
+    # -- threads --------------------------------------------------------------------------------
+
+    def start(self) -> None:
+        """Start the sender and the reconnector (once)."""
+        if self._threads:
+            return
+        for target, role in ((self._send_loop, "sender"), (self._reconnect_loop, "reconnect")):
+            thread = threading.Thread(target=target, name=f"cfswarm-hub-{self.dongle}-{role}",
+                                      daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    def _send_loop(self) -> None:
+        next_ns = self._clock.now_ns()
+        while not self._stop.is_set():
+            now = self._clock.now_ns()
+            if now < next_ns:
+                self._stop.wait(min((next_ns - now) / 1e9, _IDLE_WAIT_S))
+                continue
+            try:
+                self.send_due(now)
+            except Exception:  # a bug: keep the other drones' setpoints going
+                logger.exception("radio hub %s: control step failed", self.dongle)
+            next_ns += self._period_ns
+            if next_ns <= now:
+                self.missed_cycles += (now - next_ns) // self._period_ns + 1
+                next_ns = now + self._period_ns
+
+    def _reconnect_loop(self) -> None:
+        while not self._stop.is_set():
+            self._wake.wait(_IDLE_WAIT_S * 4)
+            self._wake.clear()
+            for link in list(self.links.values()):
+                if self._stop.is_set():
+                    return
+                if link.lost_event.is_set() and not link.connected:
+                    self._reconnect(link)
+
+    def _reconnect(self, link: DroneLink) -> None:
+        for _ in range(self._reconnect_attempts):
+            if self._stop.wait(self._reconnect_interval_s):
+                return
+            if link.reconnect(self.connect_timeout_s, abort=self._stop):
+                return
+        logger.error("%s (%s): link lost for good after %d reconnection attempts",
+                     link.name, link.uri, self._reconnect_attempts)
+        link.lost_event.clear()  # given up: no more attempts
+
+    def close(self) -> None:
+        """Stop the threads, then close every link in parallel. Idempotent."""
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=self.connect_timeout_s + 2.0)
+        self._threads = []
+        run_parallel([link.close for link in self.links.values()], "close_link",
+                     timeout_s=5.0)
+
+
+class RadioHubs:
+    """Every drone of a fleet: one :class:`RadioHub` per dongle, one for udp:// links."""
+
+    def __init__(self, fleet: FleetConfig | Sequence[DroneConfig], clock: Clock, *,
+                 cache_dir: Path | str, connect_timeout_s: float = 10.0,
+                 telemetry_rate_hz: float | None = None, setpoint_mode: SetpointMode = "hover",
+                 control_rate_hz: float | None = None, max_setpoint_age_s: float = 0.5,
+                 reconnect_attempts: int = 3, reconnect_interval_s: float = 1.0) -> None:
+        drones = fleet.drones if isinstance(fleet, FleetConfig) else tuple(fleet)
+        if telemetry_rate_hz is None:
+            telemetry_rate_hz = (fleet.radio.telemetry_rate_hz if isinstance(fleet, FleetConfig)
+                                 else 10.0)
+        groups: dict[str, list[DroneConfig]] = {}
+        for drone in drones:
+            key = drone.radio.dongle if drone.radio is not None else NON_RADIO_HUB
+            groups.setdefault(key, []).append(drone)
+        self._clock = clock
+        self._connect_timeout_s = connect_timeout_s
+        self.hubs = {key: RadioHub(key, members, clock, cache_dir=cache_dir,
+                                   connect_timeout_s=connect_timeout_s,
+                                   telemetry_rate_hz=telemetry_rate_hz,
+                                   setpoint_mode=setpoint_mode, control_rate_hz=control_rate_hz,
+                                   max_setpoint_age_s=max_setpoint_age_s,
+                                   reconnect_attempts=reconnect_attempts,
+                                   reconnect_interval_s=reconnect_interval_s)
+                     for key, members in groups.items()}
+        self._hub_of = {name: hub for hub in self.hubs.values() for name in hub.links}
+        self._connected = False
+        self._closed = False
+
+    # -- connection -----------------------------------------------------------------------------
+
+    def connect(self, require: Require = "all", *, start: bool = True) -> ConnectReport:
+        """Connect every drone in parallel (each within the connect timeout) and apply the
+        start-up policy. Drones that did not answer are closed and dropped; if too few answered,
+        everything is closed and :class:`RadioError` names the missing drones."""
+        needed = check_require(require, len(self._hub_of))
+        if self._connected or self._closed:
+            raise RadioError("radio: the links were already connected once; make new hubs")
+        self._connected = True
+        links = [link for hub in self.hubs.values() for link in hub.links.values()]
+        report = connect_all(links, self._connect_timeout_s)
+        if len(report.answered) < needed:
+            self.close()
+            raise RadioError(report.failure_message(require, needed))
+        for hub in self.hubs.values():
+            hub.drop(o.drone for o in report.missing)
+        self._hub_of = {name: hub for hub in self.hubs.values() for name in hub.links}
+        if report.missing:
+            logger.warning("%s", report.summary())
+        if start:
+            for hub in self.hubs.values():
+                hub.start()
+        return report
+
+    def crazyflies(self) -> dict[str, Crazyflie]:
+        """The connected cflib ``Crazyflie`` objects by drone name (for the forwarder)."""
+        return {name: hub.links[name].cf for name, hub in self._hub_of.items()}
+
+    def drones(self) -> tuple[str, ...]:
+        return tuple(self._hub_of)
+
+    # -- setpoints ------------------------------------------------------------------------------
+
+    def send_setpoints(self, setpoints: Mapping[str, Setpoint], now_ns: int) -> None:
+        """Hand over the newest setpoints (``now_ns`` on the hubs' clock: a setpoint older than
+        ``max_setpoint_age_s`` is replaced by a hold); each hub's sender sends them every
+        control step until a high-level command takes the drone over."""
+        by_hub: dict[RadioHub, dict[str, Setpoint]] = {}
+        for name, sp in setpoints.items():
+            by_hub.setdefault(self._hub(name), {})[name] = sp
+        for hub, part in by_hub.items():
+            hub.hand(part, now_ns)
+
+    def setpoint_stats(self) -> dict[str, SetpointStats]:
+        return {n: s for hub in self.hubs.values() for n, s in hub.stats().items()}
+
+    # -- high-level operations (per drone or all connected) -------------------------------------
+
+    def arm(self, on: bool = True, drones: Iterable[str] | None = None) -> tuple[str, ...]:
+        """Arm (or disarm) through the supervisor (``cf.supervisor.send_arming_request``)."""
+        return self._each(drones, lambda link: link.cf.supervisor.send_arming_request(on))
+
+    def takeoff(self, height_m: float, duration_s: float,
+                drones: Iterable[str] | None = None) -> tuple[str, ...]:
+        """High-level takeoff to ``height_m`` (absolute) in ``duration_s``; streaming stops."""
+        return self._each(drones, lambda link: link.cf.high_level_commander.takeoff(
+            height_m, duration_s), stop_stream=True)
+
+    def land(self, height_m: float = 0.0, duration_s: float = 2.0,
+             drones: Iterable[str] | None = None) -> tuple[str, ...]:
+        """Stop streaming, hand the commander back to the high-level commander, then land."""
+        def land(link: DroneLink) -> None:
+            link.cf.commander.send_notify_setpoint_stop()
+            link.cf.high_level_commander.land(height_m, duration_s)
+        return self._each(drones, land, stop_stream=True)
+
+    def stop(self, drones: Iterable[str] | None = None) -> tuple[str, ...]:
+        """High-level stop: the planner outputs a null setpoint (motors off)."""
+        def stop(link: DroneLink) -> None:
+            link.cf.commander.send_notify_setpoint_stop()
+            link.cf.high_level_commander.stop()
+        return self._each(drones, stop, stop_stream=True)
+
+    def emergency_stop(self, drones: Iterable[str] | None = None) -> tuple[str, ...]:
+        """Supervisor emergency stop: motors off, latched until the drone reboots."""
+        # not behind the hub's lock: a send blocked on a full radio queue must not delay it,
+        # and the firmware latches the stop, so a setpoint sent after it changes nothing
+        return self._each(drones, lambda link: link.cf.supervisor.send_emergency_stop(),
+                          stop_stream=True, wait_for_sender=False)
+
+    def reset_estimator(self, drones: Iterable[str] | None = None) -> tuple[str, ...]:
+        """``kalman.resetEstimation`` 1 then 0 (the variances then settle again)."""
+        def reset(link: DroneLink) -> None:
+            link.cf.param.set_value("kalman.resetEstimation", "1")
+            link.cf.param.set_value("kalman.resetEstimation", "0")
+        return self._each(drones, reset)
+
+    def _each(self, drones: Iterable[str] | None, op: Callable[[DroneLink], None], *,
+              stop_stream: bool = False, wait_for_sender: bool = True) -> tuple[str, ...]:
+        """Run ``op`` on each named (default: every) connected drone; returns those reached."""
+        names = list(self._hub_of) if drones is None else list(drones)
+        reached = []
+        for name in names:
+            hub = self._hub(name)
+            link = hub.links[name]
+            with hub.io_lock if wait_for_sender else contextlib.nullcontext():
+                if stop_stream:
+                    hub.stop_streaming([name])
+                if not link.connected:
+                    continue
+                op(link)
+            reached.append(name)
+        return tuple(reached)
+
+    def _hub(self, name: str) -> RadioHub:
+        try:
+            return self._hub_of[name]
+        except KeyError:
+            raise RadioError(f"no connected drone named {name!r} (connected: "
+                             f"{', '.join(self._hub_of) or 'none'})") from None
+
+    # -- telemetry and shutdown -----------------------------------------------------------------
+
+    def telemetry(self, now_ns: int | None = None) -> dict[str, Telemetry]:
+        """Each drone's newest telemetry with its ages at ``now_ns`` (default: now)."""
+        now = self._clock.now_ns() if now_ns is None else now_ns
+        return {name: hub.links[name].snapshot(now) for name, hub in self._hub_of.items()}
+
+    def close(self) -> None:
+        """Close every hub (threads, then links) in parallel. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        run_parallel([hub.close for hub in self.hubs.values()], "close_hub",
+                     timeout_s=self._connect_timeout_s + 10.0)
+
+    def __enter__(self) -> RadioHubs:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
