@@ -39,6 +39,11 @@ radio:
   extpos_rate_hz: 30      # position updates sent to each drone (default 50; 30 leaves headroom)
   telemetry_rate_hz: 10   # telemetry (battery, state) packets from each drone
   extpos_mode: auto       # auto: unicast when it fits, else packed broadcast (4 drones per packet)
+  # extpose: false        # also send orientation (unicast only)
+  # spare_dongles: [2]    # a Crazyradio with no drone of its own, for the packed broadcast
+  require: all            # at start-up: all | any | a number of drones that must answer
+  setpoint: hover         # hover: each drone holds its altitude on board; or velocity
+  connect_timeout_s: 10   # per drone: link, TOCs and parameters
 
 # Safety limits, watched during the whole flight. Crossing one lands the drone (or the swarm).
 safety:

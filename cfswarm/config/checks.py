@@ -135,6 +135,32 @@ def check_mocap(doc: YamlDocument, mocap: Any) -> list[ConfigProblem]:
     return out
 
 
+def check_radio(doc: YamlDocument, radio: Any, drones: Sequence[DroneEntry]
+                ) -> list[ConfigProblem]:
+    """``require: N`` within the fleet; spare dongles not used by any drone's URI."""
+    if not valid(radio):
+        return []
+    out = []
+    require = radio.require
+    if valid(require) and isinstance(require, int) and require > len(drones):
+        out.append(doc.problem(("radio", "require"), f"requires {require} drones, but the fleet "
+                                                     f"has {len(drones)}"))
+    spares = radio.spare_dongles
+    if valid(spares):
+        used = set()
+        for drone in drones:
+            link = drone.link  # valid by now: a malformed URI failed its own key check
+            if isinstance(link, RadioUri) and link.dongle_index is not None:
+                used.add(link.dongle_index)
+        for index in sorted(set(spares) & used):
+            out.append(doc.problem(("radio", "spare_dongles"), f"Crazyradio {index} carries "
+                                                               "drones' links; a spare dongle "
+                                                               "must be free"))
+        if len(set(spares)) != len(spares):
+            out.append(doc.problem(("radio", "spare_dongles"), "lists a dongle twice"))
+    return out
+
+
 def check_unique(doc: YamlDocument, drones: Sequence[DroneEntry]) -> list[ConfigProblem]:
     """Names, rigid bodies and radio identities (channel + address, or udp host:port) are unique."""
     out = []

@@ -78,6 +78,16 @@ class RadioConfig:
     """``auto`` lets the radio plan choose unicast or packed broadcast per dongle."""
     extpose: bool = False
     """Send orientation too (cflib ``send_extpose``, unicast only); off by default."""
+    require: Literal["all", "any"] | int = "all"
+    """How many drones must answer at start-up for the flight to go on."""
+    setpoint: Literal["hover", "velocity"] = "hover"
+    """Low-level setpoint type: hover (altitude held on board) or velocity in the world frame."""
+    connect_timeout_s: float = 10.0
+    """Bound on connecting one drone (link, TOCs, parameters)."""
+    reconnect_attempts: int = 3
+    """Attempts to bring a lost link back."""
+    spare_dongles: tuple[int, ...] = ()
+    """Crazyradio indices free for the packed position broadcast."""
 
 
 @dataclass(frozen=True)

@@ -97,6 +97,7 @@ def _cross_checks(doc: YamlDocument, fleet: Any, drones: list[DroneEntry]
     arena, safety = fleet.arena, fleet.safety
     problems = checks.check_geofence(doc, arena, safety)
     problems += checks.check_mocap(doc, fleet.mocap)
+    problems += checks.check_radio(doc, fleet.radio, drones)
     problems += checks.check_unique(doc, drones)
     problems += checks.check_channels(doc, drones)
     problems += checks.check_altitudes(doc, drones, fleet.defaults, safety)
@@ -209,7 +210,11 @@ def _build(path: Path, text: str, fleet: Any, drones: list[DroneEntry],
         radio=RadioConfig(extpos_rate_hz=fleet.radio.extpos_rate_hz,
                           telemetry_rate_hz=fleet.radio.telemetry_rate_hz,
                           extpos_mode=fleet.radio.extpos_mode,
-                          extpose=fleet.radio.extpose),
+                          extpose=fleet.radio.extpose, require=fleet.radio.require,
+                          setpoint=fleet.radio.setpoint,
+                          connect_timeout_s=fleet.radio.connect_timeout_s,
+                          reconnect_attempts=fleet.radio.reconnect_attempts,
+                          spare_dongles=fleet.radio.spare_dongles),
         mocap=MocapConfig(type=mocap.type, host=mocap.host, port=mocap.port,
                           options=MappingProxyType(_thaw(mocap.options)),
                           origin=MocapOrigin(offset_m=mocap.origin.offset_m,

@@ -82,6 +82,11 @@ class RadioSection(Section):
     telemetry_rate_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 10.0
     extpos_mode: ExtposMode = "auto"
     extpose: bool = False
+    require: Literal["all", "any"] | Annotated[int, Field(ge=1)] = "all"
+    setpoint: Literal["hover", "velocity"] = "hover"
+    connect_timeout_s: Annotated[float, Field(gt=0.0, le=120.0)] = 10.0
+    reconnect_attempts: Annotated[int, Field(ge=0, le=20)] = 3
+    spare_dongles: tuple[Annotated[int, Field(ge=0)], ...] = ()
 
 
 class GeofenceSection(Section):

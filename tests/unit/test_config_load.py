@@ -457,3 +457,19 @@ def test_replay_needs_a_file(folder: Path) -> None:
         load(folder, edit(BASE, "  type: mock\n", "  type: replay\n  options: {speed: 2}\n"))
     assert [p.key_path for p in err.value.problems] == ["mocap.options"]
     assert "options.file" in str(err.value)
+
+
+def test_radio_start_up_keys_are_checked_against_the_fleet(folder: Path) -> None:
+    fleet = load(folder, edit(BASE, "  type: mock\n",
+                              "  type: mock\nradio: {require: any, setpoint: velocity, "
+                              "spare_dongles: [3]}\n"))
+    assert (fleet.radio.require, fleet.radio.setpoint, fleet.radio.spare_dongles) == \
+        ("any", "velocity", (3,))
+    assert fleet.radio.connect_timeout_s == 10.0 and fleet.radio.reconnect_attempts == 3
+    with pytest.raises(ConfigError) as err:
+        load(folder, edit(BASE, "  type: mock\n",
+                          "  type: mock\nradio: {require: 99, spare_dongles: [0, 5, 5]}\n"))
+    messages = [str(p) for p in err.value.problems]
+    assert any("radio.require: requires 99 drones" in m for m in messages)
+    assert any("radio.spare_dongles: Crazyradio 0 carries" in m for m in messages)
+    assert any("radio.spare_dongles: lists a dongle twice" in m for m in messages)
