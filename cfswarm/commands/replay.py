@@ -1,0 +1,163 @@
+"""``cfswarm replay``: show a recording in the Rerun viewer, save it as ``.rrd``, or recompute it.
+
+    cfswarm replay flight.mcap                      # opens the Rerun viewer (needs a display)
+    cfswarm replay flight.mcap --speed 4            # streams it to the viewer at 4 × real time
+    cfswarm replay flight.mcap --save flight.rrd    # writes a .rrd file, no display needed
+    cfswarm replay flight.mcap --recompute --set controller.k1=0.5 [--json]
+
+Works the same for flight and ``cfswarm sim --record`` recordings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from cfswarm.commands._args import positive_float
+from cfswarm.errors import CfswarmError, UsageError
+from cfswarm.record import Recording, open_recording
+
+if TYPE_CHECKING:
+    import rerun as rr
+
+NAME = "replay"
+HELP = "replay a recording in the Rerun viewer, save it as .rrd, or recompute its setpoints"
+PROG = f"cfswarm {NAME}"
+APPLICATION_ID = "cfswarm"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, metavar="FILE", help="a cfswarm recording (.mcap)")
+    parser.add_argument("--save", type=Path, metavar="OUT.rrd",
+                        help="write a Rerun .rrd file instead of opening the viewer (no display "
+                             "needed)")
+    parser.add_argument("--speed", type=positive_float, metavar="X",
+                        help="stream to the viewer at X × real time (default: all at once); "
+                             "ignored with --save")
+    parser.add_argument("--recompute", action="store_true",
+                        help="run the method again on the recorded local views and compare the "
+                             "setpoints with the recorded ones")
+    parser.add_argument("--set", action="append", default=[], metavar="controller.KEY=VALUE",
+                        dest="overrides",
+                        help="with --recompute: change a controller setting (repeatable)")
+    parser.add_argument("--json", action="store_true",
+                        help="with --recompute: print one JSON object instead of a table")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.overrides and not args.recompute:
+        raise UsageError("--set needs --recompute", prog=PROG)
+    if args.json and not args.recompute:
+        raise UsageError("--json needs --recompute", prog=PROG)
+    if args.recompute and (args.save is not None or args.speed is not None):
+        raise UsageError("--recompute cannot be combined with --save or --speed", prog=PROG)
+    if args.save is not None:
+        _check_output(args.save)
+    recording = open_recording(args.file)
+    if args.recompute:
+        return _recompute(recording, args.overrides, as_json=args.json)
+    if args.save is not None:
+        return _save(recording, args.save)
+    return _view(recording, args.speed)
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, str]:
+    """``KEY=VALUE`` strings as a mapping (keys as written, e.g. ``controller.k1``)."""
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--set {item!r}: expected controller.KEY=VALUE", prog=PROG)
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _recompute(recording: Recording, items: Sequence[str], *, as_json: bool) -> int:
+    from cfswarm.replay.recompute import recompute  # the method only when asked for
+
+    result = recompute(recording, parse_overrides(items))
+    if as_json:
+        json.dump(result.to_json(), sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    rows = result.rows()
+    table = Table(title=f"cfswarm replay --recompute: {recording.path}")
+    header, body = (rows[0], rows[1:]) if rows else ((), [])
+    for name in header:
+        table.add_column(name)
+    for row in body:
+        table.add_row(*row)
+    Console().print(table)
+    return 0
+
+
+def _check_output(path: Path) -> None:
+    if path.is_dir():
+        raise UsageError(f"--save {path}: is a folder; give a file name such as flight.rrd",
+                         prog=PROG)
+    if not path.parent.is_dir():
+        raise UsageError(f"--save {path}: the folder {path.parent} does not exist", prog=PROG)
+
+
+def _stream(recording: Recording, *, live: bool) -> rr.RecordingStream:
+    """A stream of its own (not Rerun's global one). A saved file's recording id is the source
+    path (the same file replays to the same id); a live one is new each time, so a second replay
+    into a running viewer does not pile onto the first."""
+    import rerun as rr
+
+    recording_id = str(uuid.uuid4()) if live else str(recording.path.resolve())
+    stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    stream.send_recording_name(recording.path.name)
+    return stream
+
+
+def _save(recording: Recording, out: Path) -> int:
+    from cfswarm.replay.blueprint import blueprint
+    from cfswarm.replay.rerun_view import write_rerun
+
+    started = time.perf_counter()
+    stream = _stream(recording, live=False)
+    try:
+        stream.save(out, default_blueprint=blueprint())
+        rows = write_rerun(recording, stream)
+        stream.flush()
+    except (OSError, RuntimeError) as exc:
+        raise CfswarmError(f"replay {out}: cannot write it ({exc})") from None
+    finally:
+        stream.disconnect()
+    print(f"replay written to {out}: {len(rows)} entities, {sum(rows.values())} rows "
+          f"in {time.perf_counter() - started:.1f} s")
+    return 0
+
+
+def _view(recording: Recording, speed: float | None) -> int:
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        raise CfswarmError(f"replay {recording.path}: no display to open the Rerun viewer on "
+                           "(DISPLAY is not set); write a file instead with --save OUT.rrd")
+    from cfswarm.replay.blueprint import blueprint
+    from cfswarm.replay.rerun_view import write_rerun
+
+    stream = _stream(recording, live=True)
+    try:
+        try:
+            stream.spawn(default_blueprint=blueprint())
+        except Exception as exc:  # the viewer binary missing, a port in use, …
+            raise CfswarmError(f"replay {recording.path}: the Rerun viewer did not start "
+                               f"({type(exc).__name__}: {exc}); write a file instead with "
+                               "--save OUT.rrd") from None
+        write_rerun(recording, stream, speed=speed)
+        stream.flush()
+    finally:
+        stream.disconnect()
+    return 0

@@ -1,0 +1,29 @@
+"""``cfswarm report``: metrics.json, PNG plots and report.md of a recording (flight or sim)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "report"
+HELP = "write a recording's metrics, plots and one-page report (report.md) to a folder"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", type=Path, metavar="FILE", help="a cfswarm recording (.mcap)")
+    parser.add_argument("--out", type=Path, metavar="DIR",
+                        help="output folder (default: <stem>_report/ next to FILE); report files "
+                             "in it are overwritten, other files are left alone")
+
+
+def run(args: argparse.Namespace) -> int:
+    from cfswarm.replay.report import write_report  # matplotlib only when a report is made
+
+    result = write_report(args.file, args.out)
+    if result.overwritten:
+        print(f"{result.out_dir} existed: overwrote {len(result.overwritten)} report files in it")
+    for note in result.notes:
+        print(f"note: {note}")
+    names = ", ".join(p.name for p in result.files)
+    print(f"report written to {result.out_dir}: {names}")
+    return 0

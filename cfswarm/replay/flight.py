@@ -1,0 +1,276 @@
+"""A recording read once into arrays: poses, setpoints, views, telemetry, events, mocap times.
+
+Every time is integer nanoseconds on the recording's clock (the station's monotonic clock);
+positions are metres in the arena frame, headings radians CCW from +x. Channels a recording does
+not hold (a sim run has no telemetry and no mocap frames) are simply empty. Each track is sorted
+by log time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar, cast
+
+import numpy as np
+from foxglove_schemas_protobuf import FrameTransforms_pb2
+
+from cfswarm.arena import Arena
+from cfswarm.errors import CfswarmError
+from cfswarm.field import ScalarField
+from cfswarm.method.localview import Setpoint
+from cfswarm.method.params import MethodParams
+from cfswarm.record import messages as msg
+from cfswarm.record import schemas as sch
+from cfswarm.record.errors import RecordingError
+from cfswarm.record.reader import Recording
+from cfswarm.replay import arrow_json as aj
+from cfswarm.replay.fast_mcap import raw_messages
+
+FloatArray = np.ndarray
+IntArray = np.ndarray
+T = TypeVar("T")
+
+VECTOR_NAMES = ("proximal", "alignment", "boundary", "total")
+"""The setpoint's vectors p, h, r and f, in this order."""
+
+
+@dataclass
+class PoseTrack:
+    """One drone's tracked poses: (n,) times and (n, 3) positions."""
+
+    t_ns: IntArray
+    positions_m: FloatArray
+
+
+@dataclass
+class SetpointTrack:
+    """One drone's controller steps: heading, commanded velocity and the vectors p, h, r, f."""
+
+    t_ns: IntArray
+    heading_rad: FloatArray
+    velocity_m_s: FloatArray
+    """(n, 2), arena frame."""
+    vectors: dict[str, FloatArray]
+    """``VECTOR_NAMES`` → (n, 2), unitless forces."""
+
+
+@dataclass
+class ViewTrack:
+    """One drone's local views: neighbour offsets flattened, ``counts[i]`` of them in view i."""
+
+    t_ns: IntArray
+    counts: IntArray
+    offsets_m: FloatArray
+    """(sum(counts), 2), arena frame, from the drone to each neighbour."""
+
+
+@dataclass
+class Series:
+    """A scalar time series (t_ns, values), both (n,)."""
+
+    t_ns: IntArray
+    values: FloatArray
+
+
+@dataclass
+class Flight:
+    """Everything a replay shows, read from one recording."""
+
+    start_ns: int
+    """The recording's first log time: ``flight_time`` 0."""
+    end_ns: int
+    drones: tuple[str, ...]
+    arena: Arena | None
+    field: ScalarField | None
+    link_range_m: float
+    """D_p, the range of the groups metric (the fleet's controller, else the default)."""
+    poses: dict[str, PoseTrack] = dataclasses.field(default_factory=dict)
+    setpoints: dict[str, SetpointTrack] = dataclasses.field(default_factory=dict)
+    views: dict[str, ViewTrack] = dataclasses.field(default_factory=dict)
+    telemetry: dict[str, dict[str, Series]] = dataclasses.field(default_factory=dict)
+    """drone → numeric telemetry key → series."""
+    events: list[tuple[int, msg.Event]] = dataclasses.field(default_factory=list)
+    mocap_t_ns: IntArray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+
+
+_PER_DRONE_KINDS = ("pose", "view", "setpoint", "telemetry")
+
+
+def read_flight(recording: Recording) -> Flight:
+    """Read every channel a replay shows, in one pass over the file; RecordingError if damaged.
+
+    Poses come from ``/tf`` (every tracked drone of a frame in one message), or from the
+    per-drone ``/<drone>/pose`` topics in a recording without ``/tf``. JSON messages of one
+    topic are parsed together: views and setpoints by Arrow's JSON reader, the others by one
+    ``json.loads``.
+    """
+    has_tf = sch.TF_TOPIC in recording.channels
+    kinds = tuple(k for k in _PER_DRONE_KINDS if k != "pose" or not has_tf)
+    fleet_wide = (sch.TF_TOPIC, sch.EVENTS_TOPIC, sch.MOCAP_TOPIC, sch.ARENA_TOPIC,
+                  sch.FIELD_TOPIC)
+    wanted = [t for t in recording.channels if t in fleet_wide
+              or ((split := sch.split_drone_topic(t)) is not None and split[1] in kinds)]
+    return _Decoder(recording, raw_messages(recording.path, wanted)).flight()
+
+
+class _Decoder:
+    """Raw messages of each topic (file order) → the arrays of a :class:`Flight`."""
+
+    def __init__(self, recording: Recording, raw: dict[str, tuple[list[int], list[bytes]]]
+                 ) -> None:
+        self.recording = recording
+        self.raw = {}
+        for topic, (times, datas) in raw.items():
+            t = np.array(times, dtype=np.int64)
+            order = np.argsort(t, kind="stable")
+            self.raw[topic] = (t[order], [datas[i] for i in order.tolist()])
+
+    def fail(self, topic: str, t_ns: int, exc: Exception) -> RecordingError:
+        return RecordingError(f"recording {self.recording.path}: {topic} message at {t_ns} ns "
+                              f"cannot be decoded ({type(exc).__name__}: {exc})")
+
+    def each(self, topic: str, decode: Callable[[bytes], T]) -> list[T]:
+        times, datas = self.raw.get(topic, (np.zeros(0, np.int64), []))
+        out = []
+        for t_ns, data in zip(times.tolist(), datas, strict=True):
+            try:
+                out.append(decode(data))
+            except (ValueError, KeyError, TypeError, IndexError, AttributeError) as exc:
+                raise self.fail(topic, t_ns, exc) from None
+        return out
+
+    def json(self, topic: str) -> list[dict[str, Any]]:
+        """Every message of ``topic`` as a dict, in one parse; the bad message named if any."""
+        _, datas = self.raw[topic]
+        try:
+            parsed = json.loads(b"[" + b",".join(datas) + b"]")
+            if all(isinstance(m, dict) for m in parsed):
+                return cast(list[dict[str, Any]], parsed)
+        except ValueError:
+            pass
+        return self.each(topic, msg.loads)  # raises, naming the message
+
+    def flight(self) -> Flight:
+        rec = self.recording
+        arenas = self.each(sch.ARENA_TOPIC, msg.decode_arena)[:1] \
+            if sch.ARENA_TOPIC in self.raw else []
+        arena = arenas[0] if arenas else None
+        field_ = None
+        if arena is not None and self.raw.get(sch.FIELD_TOPIC, ([], []))[1]:
+            try:
+                field_ = msg.decode_field(self.raw[sch.FIELD_TOPIC][1][0], arena)
+            except (ValueError, KeyError, TypeError, CfswarmError) as exc:
+                raise self.fail(sch.FIELD_TOPIC, int(self.raw[sch.FIELD_TOPIC][0][0]), exc
+                                ) from None
+        flight = Flight(start_ns=rec.start_ns, end_ns=rec.end_ns, drones=rec.drones,
+                        arena=arena, field=field_, link_range_m=link_range_m(rec))
+        if sch.MOCAP_TOPIC in self.raw:
+            flight.mocap_t_ns = self.raw[sch.MOCAP_TOPIC][0]
+        if sch.EVENTS_TOPIC in self.raw:
+            times = self.raw[sch.EVENTS_TOPIC][0].tolist()
+            flight.events = list(zip(times, self.each(sch.EVENTS_TOPIC, msg.decode_event),
+                                     strict=True))
+        if sch.TF_TOPIC in self.raw:
+            flight.poses = self.tf_poses()
+        for topic in self.raw:
+            split = sch.split_drone_topic(topic)
+            if split is None:
+                continue
+            drone, kind = split
+            t = self.raw[topic][0]
+            if kind == "pose":
+                points = [p.position_m for p in self.each(topic, lambda d: msg.decode_pose(d)[1])]
+                flight.poses[drone] = PoseTrack(t, np.array(points, np.float64).reshape(-1, 3))
+            elif kind == "setpoint":
+                flight.setpoints[drone] = self.setpoint_track(topic)
+            elif kind == "view":
+                flight.views[drone] = self.view_track(topic)
+            elif kind == "telemetry":
+                flight.telemetry[drone] = _telemetry(t, self.json(topic))
+        return flight
+
+    def setpoint_track(self, topic: str) -> SetpointTrack:
+        t, datas = self.raw[topic]
+        names = ("velocity_m_s", *VECTOR_NAMES)
+        table = aj.read(datas, {"heading_rad": aj.F64, **dict.fromkeys(names, aj.PAIR)})
+        if table is not None:
+            found = {n: aj.pairs(table.column(n)) for n in names}
+            if all(v is not None for v in found.values()):
+                return SetpointTrack(t, aj.floats(table, "heading_rad"),
+                                     cast(FloatArray, found["velocity_m_s"]),
+                                     {n: cast(FloatArray, found[n]) for n in VECTOR_NAMES})
+        # not the JSON the fast path knows: the recorder's own decoder, message by message
+        a = np.array([_setpoint_row(sp) for sp in self.each(topic, msg.decode_setpoint)],
+                     dtype=np.float64).reshape(-1, 11)
+        vectors = {name: a[:, 3 + 2 * k:5 + 2 * k] for k, name in enumerate(VECTOR_NAMES)}
+        return SetpointTrack(t, a[:, 0], a[:, 1:3], vectors)
+
+    def view_track(self, topic: str) -> ViewTrack:
+        t, datas = self.raw[topic]
+        table = aj.read(aj.head(datas, b',"neighbour_headings_rad"'),
+                        {"neighbour_offsets_m": aj.PAIRS})
+        found = aj.pair_lists(table.column("neighbour_offsets_m")) if table is not None else None
+        if found is not None:
+            return ViewTrack(t, *found)
+        views = self.each(topic, msg.decode_view)
+        flat = [v.neighbour_offsets_m for v in views]
+        return ViewTrack(t, np.array([len(f) for f in flat], dtype=np.int64),
+                         np.concatenate([np.zeros((0, 2)), *flat]))
+
+    def tf_poses(self) -> dict[str, PoseTrack]:
+        """Each child frame's translations; one flat list for all, split by drone in numpy."""
+        ids: dict[str, int] = {}
+        children: list[int] = []
+        counts: list[int] = []
+        flat: list[float] = []
+        parse = FrameTransforms_pb2.FrameTransforms.FromString
+        t_all, datas = self.raw[sch.TF_TOPIC]
+        for t_ns, data in zip(t_all.tolist(), datas, strict=True):
+            try:
+                transforms = parse(data).transforms
+            except Exception as exc:  # protobuf's DecodeError
+                raise self.fail(sch.TF_TOPIC, t_ns, exc) from None
+            counts.append(len(transforms))
+            for tr in transforms:
+                children.append(ids.setdefault(tr.child_frame_id, len(ids)))
+                p = tr.translation
+                flat += (p.x, p.y, p.z)
+        names = list(ids)
+        code = np.array(children, dtype=np.int64)
+        times = np.repeat(t_all, counts)
+        points = np.array(flat, dtype=np.float64).reshape(-1, 3)
+        order = np.argsort(code, kind="stable")  # by drone, each still in time order
+        bounds = np.searchsorted(code[order], np.arange(len(names) + 1))
+        return {str(name): PoseTrack(times[order[a:b]], points[order[a:b]])
+                for name, a, b in zip(names, bounds[:-1], bounds[1:], strict=True)}
+
+
+def _setpoint_row(s: Setpoint) -> list[float]:
+    return [s.heading_rad, *s.velocity_m_s, *s.proximal, *s.alignment, *s.boundary, *s.total]
+
+
+def _telemetry(t_ns: IntArray, values: list[dict[str, Any]]) -> dict[str, Series]:
+    """The numeric keys as series (strings, flags and lists are not plotted)."""
+    keys: dict[str, tuple[list[int], list[float]]] = {}
+    for t, m in zip(t_ns.tolist(), values, strict=True):
+        for key, value in m.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                continue
+            times, vals = keys.setdefault(key, ([], []))
+            times.append(t)
+            vals.append(float(value))
+    return {k: Series(np.array(t, np.int64), np.array(v, np.float64)) for k, (t, v) in keys.items()}
+
+
+def link_range_m(recording: Recording) -> float:
+    """D_p of the recorded fleet's controller; the method's default when it cannot be read."""
+    from cfswarm.replay.recorded_fleet import recorded_fleet
+
+    try:
+        fleet = recorded_fleet(recording)
+    except RecordingError:  # the text no longer validates here: the default is a fair guess
+        fleet = None
+    return (fleet.controller if fleet is not None else MethodParams()).proximal_range_m

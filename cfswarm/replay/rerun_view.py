@@ -1,0 +1,314 @@
+"""A cfswarm recording logged to a Rerun recording stream.
+
+Static: the arena walls (a line loop on the floor), the field as an ``rr.Mesh3D`` of flat
+vertex-coloured cells just under the floor (Rerun 0.41 shows vertex colours in a 3D view without
+any texture), and each drone's label, colour and size. On the ``flight_time`` timeline (duration
+since the recording's first log time): each drone's position, heading and velocity arrows, its
+trail, links to its neighbours (from its recorded local views) and the vectors p, h, r, f of its
+setpoints; under ``/plots`` the swarm metrics, battery, link quality, mocap rate and pose age;
+under ``/log`` the events. Everything goes out as columns (``send_columns``), whole-flight at once,
+or in slices paced against a clock for a live viewer.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pyarrow as pa  # type: ignore[import-untyped, unused-ignore]
+import rerun as rr
+from rerun.components import LineStrip3DBatch
+
+from cfswarm.clock import Clock, RealClock
+from cfswarm.field import ScalarField
+from cfswarm.record.reader import Recording
+from cfswarm.replay import blueprint as bp
+from cfswarm.replay import flight as fl
+from cfswarm.replay import series as ser
+
+HEADING_ARROW_M = 0.3
+"""Length of the heading arrow."""
+VELOCITY_ARROW_S = 2.0
+"""The velocity arrow is the velocity times this (a 0.15 m/s setpoint draws 0.3 m)."""
+VECTOR_ARROW_M = 0.05
+"""Metres of arrow per unit of the (unitless) vectors p, h, r, f."""
+TRAIL_S = 10.0
+"""A trail shows the last this many seconds of flight."""
+TRAIL_UPDATE_HZ = 2.0
+"""How often a trail is redrawn."""
+TRAIL_POINT_S = 0.1
+"""Spacing of the poses a trail is drawn through."""
+DRONE_RADIUS_M = 0.05
+MAX_FIELD_CELLS = 65_536
+"""Larger fields are drawn with every k-th cell (the mesh stays small)."""
+PACE_UPDATE_S = 0.2
+"""Live pacing sends one slice per this much wall time."""
+
+_PALETTE = np.array([(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40),
+                     (148, 103, 189), (140, 86, 75), (227, 119, 194), (127, 127, 127),
+                     (188, 189, 34), (23, 190, 207)], dtype=np.uint8)
+_VECTOR_COLOURS = {"proximal": (230, 60, 60), "alignment": (60, 120, 230),
+                   "boundary": (240, 200, 40), "total": (240, 240, 240)}
+_LEVELS = {"debug": rr.TextLogLevel.DEBUG, "info": rr.TextLogLevel.INFO,
+           "warning": rr.TextLogLevel.WARN, "error": rr.TextLogLevel.ERROR,
+           "fatal": rr.TextLogLevel.CRITICAL}
+
+_POINT_TYPE = pa.list_(pa.field("item", pa.float32(), nullable=False), 3)
+_Make = Callable[[int, int], rr.ComponentColumnList]
+
+
+@dataclass
+class _Column:
+    """One temporal entity: its row times and how to build the columns of rows [i, j)."""
+
+    path: str
+    t_ns: np.ndarray
+    make: _Make
+
+
+def write_rerun(recording: Recording, stream: rr.RecordingStream, *, speed: float | None = None,
+                clock: Clock | None = None) -> dict[str, int]:
+    """Log ``recording`` to ``stream``; returns the temporal rows sent per entity path.
+
+    ``speed`` None sends the whole flight at once (for ``.rrd`` files); otherwise slices are
+    paced against ``clock`` (default the real clock) at ``speed`` × real time.
+    """
+    flight = fl.read_flight(recording)
+    _log_static(stream, flight)
+    columns = _columns(flight)
+    t0 = flight.start_ns
+    if speed is None:
+        for col in columns:
+            _send(stream, col, 0, len(col.t_ns), t0)
+    else:
+        _paced(stream, columns, t0, speed, clock or RealClock())
+    return {col.path: len(col.t_ns) for col in columns if len(col.t_ns)}
+
+
+def _send(stream: rr.RecordingStream, col: _Column, i: int, j: int, t0_ns: int) -> None:
+    if j <= i:
+        return
+    times = (col.t_ns[i:j] - t0_ns).astype("timedelta64[ns]")
+    stream.send_columns(col.path, indexes=[rr.TimeColumn(bp.TIMELINE, duration=times)],
+                        columns=col.make(i, j))
+
+
+def _paced(stream: rr.RecordingStream, columns: list[_Column], t0_ns: int, speed: float,
+           clock: Clock) -> None:
+    if not (math.isfinite(speed) and speed > 0.0):
+        raise ValueError(f"speed must be > 0, got {speed}")
+    end_ns = max((int(c.t_ns[-1]) for c in columns if len(c.t_ns)), default=t0_ns)
+    step_ns = max(1, round(PACE_UPDATE_S * speed * 1e9))
+    wall0_ns = clock.now_ns()
+    start = dict.fromkeys(range(len(columns)), 0)
+    for w_end in range(t0_ns + step_ns, end_ns + step_ns + 1, step_ns):
+        for k, col in enumerate(columns):
+            j = int(np.searchsorted(col.t_ns, w_end, side="left"))
+            _send(stream, col, start[k], j, t0_ns)
+            start[k] = j
+        clock.sleep_until(wall0_ns + round((w_end - t0_ns) / speed))
+
+
+# --- static ------------------------------------------------------------------------------------
+
+def drone_colour(index: int) -> tuple[int, int, int]:
+    r, g, b = _PALETTE[index % len(_PALETTE)].tolist()
+    return (r, g, b)
+
+
+def _log_static(stream: rr.RecordingStream, flight: fl.Flight) -> None:
+    stream.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    if flight.arena is not None:
+        a = flight.arena
+        loop = [(a.x_min, a.y_min, 0.0), (a.x_max, a.y_min, 0.0), (a.x_max, a.y_max, 0.0),
+                (a.x_min, a.y_max, 0.0), (a.x_min, a.y_min, 0.0)]
+        stream.log(bp.ARENA, rr.LineStrips3D([loop], colors=[(255, 255, 255)], radii=[0.01]),
+                   static=True)
+    if flight.field is not None:
+        stream.log(bp.FIELD, field_mesh(flight.field), static=True)
+    for i, name in enumerate(flight.drones):
+        colour = drone_colour(i)
+        path = bp.drone(name)
+        stream.log(path, rr.Points3D.from_fields(labels=[name], colors=[colour],
+                                                 radii=[DRONE_RADIUS_M], show_labels=True),
+                   static=True)
+        stream.log(f"{path}/heading", rr.Arrows3D.from_fields(colors=[colour]), static=True)
+        stream.log(f"{path}/velocity", rr.Arrows3D.from_fields(colors=[(200, 200, 200)]),
+                   static=True)
+        stream.log(f"{path}/trail", rr.LineStrips3D.from_fields(colors=[colour], radii=[0.005]),
+                   static=True)
+        stream.log(f"{path}/links", rr.LineStrips3D.from_fields(colors=[(160, 160, 160)],
+                                                                radii=[0.004]), static=True)
+        for key, short in bp.VECTOR_PATHS.items():
+            stream.log(f"{path}/vectors/{short}",
+                       rr.Arrows3D.from_fields(colors=[_VECTOR_COLOURS[key]]), static=True)
+        keys = flight.telemetry.get(name, {})
+        plots = [f"{plot}/{name}" for plot, names in ((bp.BATTERY_PLOTS, ser.BATTERY_KEYS),
+                                                      (bp.LINK_PLOTS, ser.LINK_KEYS))
+                 if ser.first_key(keys, names) is not None]
+        if name in flight.views and name in flight.poses:
+            plots.append(bp.pose_age(name))
+        for plot in plots:  # only series that will have data: no empty plots
+            stream.log(plot, rr.SeriesLines(colors=[colour], names=[name]), static=True)
+    for metric in bp.SWARM_SERIES:
+        stream.log(f"{bp.SWARM_PLOTS}/{metric}", rr.SeriesLines(names=[metric]), static=True)
+    if len(flight.mocap_t_ns) > 1:
+        stream.log(bp.MOCAP_RATE, rr.SeriesLines(names=["mocap rate (Hz)"]), static=True)
+
+
+def field_mesh(field: ScalarField) -> rr.Mesh3D:
+    """The field as flat-coloured cells (viridis over its value range) 1 mm under the floor."""
+    from matplotlib import colormaps  # only needed here
+
+    values = np.asarray(field.values)
+    stride = max(1, math.ceil(math.sqrt(values.size / MAX_FIELD_CELLS)))
+    values = values[::stride, ::stride]
+    ny, nx = values.shape
+    dx, dy = (c * stride for c in field.cell_size_m)
+    a = field.arena
+    x0 = np.minimum(a.x_min + dx * np.arange(nx), a.x_max)
+    x1 = np.minimum(x0 + dx, a.x_max)
+    y0 = np.minimum(a.y_min + dy * np.arange(ny), a.y_max)
+    y1 = np.minimum(y0 + dy, a.y_max)
+    gx0, gy0 = np.meshgrid(x0, y0)
+    gx1, gy1 = np.meshgrid(x1, y1)
+    corners = np.stack([np.stack([gx0, gy0], -1), np.stack([gx1, gy0], -1),
+                        np.stack([gx1, gy1], -1), np.stack([gx0, gy1], -1)], axis=2)
+    xy = corners.reshape(-1, 2)
+    vertices = np.column_stack([xy, np.full(len(xy), -0.001)])
+    base = 4 * np.arange(ny * nx, dtype=np.uint32)[:, None]
+    triangles = np.concatenate([base + np.array([0, 1, 2], np.uint32),
+                                base + np.array([0, 2, 3], np.uint32)])
+    span = field.value_max - field.value_min
+    unit = (values.reshape(-1) - field.value_min) / (span if span > 0 else 1.0)
+    rgba = np.round(colormaps["viridis"](np.clip(unit, 0.0, 1.0)) * 255).astype(np.uint8)
+    return rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles,
+                     vertex_colors=np.repeat(rgba, 4, axis=0))
+
+
+# --- temporal ----------------------------------------------------------------------------------
+
+def _columns(flight: fl.Flight) -> list[_Column]:
+    out: list[_Column] = []
+    for name in flight.drones:
+        poses = flight.poses.get(name)
+        if poses is None or not len(poses.t_ns):
+            continue
+        path = bp.drone(name)
+        out.append(_points(path, poses.t_ns, poses.positions_m))
+        out.append(_trail(f"{path}/trail", poses))
+        setpoints = flight.setpoints.get(name)
+        if setpoints is not None:
+            out.extend(_setpoint_arrows(path, poses, setpoints))
+        views = flight.views.get(name)
+        if views is not None:
+            out.append(_links(f"{path}/links", poses, views))
+            out.append(_scalars(bp.pose_age(name), ser.pose_age_ms(poses, views.t_ns)))
+    m = ser.swarm_metrics(flight)
+    for metric in bp.SWARM_SERIES:
+        out.append(_scalars(f"{bp.SWARM_PLOTS}/{metric}",
+                            ser.finite(fl.Series(m.t_ns, getattr(m, metric)))))
+    for name, keys in flight.telemetry.items():
+        for plot, names in ((bp.BATTERY_PLOTS, ser.BATTERY_KEYS), (bp.LINK_PLOTS, ser.LINK_KEYS)):
+            found = ser.first_key(keys, names)
+            if found is not None:
+                out.append(_scalars(f"{plot}/{name}", ser.finite(found)))
+    if len(flight.mocap_t_ns) > 1:
+        out.append(_scalars(bp.MOCAP_RATE, ser.mocap_rate_hz(flight.mocap_t_ns)))
+    out.append(_text_log(flight))
+    return out
+
+
+def _scalars(path: str, series: fl.Series) -> _Column:
+    values = series.values
+    return _Column(path, series.t_ns, lambda i, j: rr.Scalars.columns(scalars=values[i:j]))
+
+
+def _points(path: str, t_ns: np.ndarray, positions_m: np.ndarray) -> _Column:
+    return _Column(path, t_ns, lambda i, j: rr.Points3D.columns(positions=positions_m[i:j]))
+
+
+def _arrows(path: str, t_ns: np.ndarray, origins: np.ndarray, vectors: np.ndarray) -> _Column:
+    return _Column(path, t_ns, lambda i, j: rr.Arrows3D.columns(origins=origins[i:j],
+                                                                vectors=vectors[i:j]))
+
+
+def _flat(xy: np.ndarray) -> np.ndarray:
+    """(n, 2) → (n, 3) with z = 0."""
+    return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def _setpoint_arrows(path: str, poses: fl.PoseTrack, sp: fl.SetpointTrack) -> list[_Column]:
+    """Heading, velocity and p, h, r, f from the drone's latest pose at each setpoint."""
+    keep, origins = ser.positions_at(poses, sp.t_ns)
+    t = sp.t_ns[keep]
+    heading = sp.heading_rad[keep]
+    out = [_arrows(f"{path}/heading", t, origins,
+                   HEADING_ARROW_M * _flat(np.column_stack([np.cos(heading), np.sin(heading)]))),
+           _arrows(f"{path}/velocity", t, origins,
+                   VELOCITY_ARROW_S * _flat(sp.velocity_m_s[keep]))]
+    for key, short in bp.VECTOR_PATHS.items():
+        out.append(_arrows(f"{path}/vectors/{short}", t, origins,
+                           VECTOR_ARROW_M * _flat(sp.vectors[key][keep])))
+    return out
+
+
+def _strips(points_m: np.ndarray, offsets: np.ndarray) -> pa.ListArray:
+    """Strips as an Arrow array of Rerun's own type: strip k is points[offsets[k]:offsets[k+1]].
+
+    Rerun converts a list of numpy strips one by one (~20 µs each); this is one array.
+    """
+    flat = pa.array(np.ascontiguousarray(points_m, dtype=np.float32).reshape(-1))
+    points = pa.FixedSizeListArray.from_arrays(flat, type=_POINT_TYPE)
+    return pa.ListArray.from_arrays(pa.array(offsets, type=pa.int32()), points,
+                                    type=LineStrip3DBatch._ARROW_DATATYPE)
+
+
+def _links(path: str, poses: fl.PoseTrack, views: fl.ViewTrack) -> _Column:
+    """One segment per neighbour: the drone's latest pose to pose + offset (same height)."""
+    keep, origins = ser.positions_at(poses, views.t_ns)
+    row_of = np.repeat(np.arange(len(views.t_ns)), views.counts)
+    counts = views.counts[keep]
+    starts = np.repeat(origins, counts, axis=0)
+    ends = starts + _flat(views.offsets_m[keep[row_of]])
+    segments = _strips(np.stack([starts, ends], axis=1).reshape(-1, 3),
+                       np.arange(0, 2 * len(starts) + 1, 2))
+    first = np.concatenate([[0], np.cumsum(counts)])
+
+    def make(i: int, j: int) -> rr.ComponentColumnList:
+        strips = segments.slice(int(first[i]), int(first[j] - first[i]))
+        return rr.LineStrips3D.columns(strips=strips).partition(counts[i:j])
+
+    return _Column(path, views.t_ns[keep], make)
+
+
+def _trail(path: str, poses: fl.PoseTrack) -> _Column:
+    """At TRAIL_UPDATE_HZ, a line through the poses of the last TRAIL_S (every TRAIL_POINT_S)
+    and the latest pose."""
+    t = poses.t_ns
+    bucket = (t - t[0]) // round(TRAIL_POINT_S * 1e9)
+    sample = np.flatnonzero(np.diff(bucket, prepend=-1))  # first pose of each bucket
+    times = np.arange(int(t[0]), int(t[-1]) + 1, round(1e9 / TRAIL_UPDATE_HZ), dtype=np.int64)
+    lo = np.searchsorted(t[sample], times - round(TRAIL_S * 1e9), side="right")
+    hi = np.searchsorted(t[sample], times, side="right")
+    now = ser.latest_index(t, times)
+    index = np.concatenate([np.append(sample[a:b], n) for a, b, n in zip(
+        lo.tolist(), hi.tolist(), now.tolist(), strict=True)])
+    offsets = np.concatenate([[0], np.cumsum(hi - lo + 1)])
+    strips = _strips(poses.positions_m[index], offsets)
+
+    def make(i: int, j: int) -> rr.ComponentColumnList:
+        return rr.LineStrips3D.columns(strips=strips.slice(i, j - i))
+
+    return _Column(path, times, make)
+
+
+def _text_log(flight: fl.Flight) -> _Column:
+    t = np.array([e[0] for e in flight.events], dtype=np.int64)
+    texts = [f"[{e.kind}] {e.drone}: {e.message}" if e.drone else f"[{e.kind}] {e.message}"
+             for _, e in flight.events]
+    levels = [_LEVELS[e.level] for _, e in flight.events]
+    return _Column(bp.LOG, t, lambda i, j: rr.TextLog.columns(text=texts[i:j],
+                                                              level=levels[i:j]))
