@@ -72,13 +72,17 @@ class DroneBridgeStats:
     """Time since the drone's last tracked frame arrived; None if it was never tracked."""
     last_status: str
     """Why the drone is or is not tracked in the last frame (TrackStatus name)."""
+    forwarded_rate_hz: float | None = None
+    """Positions sent to the drone per second over the last second (None: no forwarder)."""
 
     def to_json(self) -> dict[str, object]:
         age = None if self.pose_age_s is None else round(self.pose_age_s, 6)
         return {"drone": self.drone, "frames_received": self.frames_received,
                 "frames_tracked": self.frames_tracked,
                 "tracked_ratio": round(self.tracked_ratio, 4), "pose_age_s": age,
-                "last_status": self.last_status}
+                "last_status": self.last_status,
+                "forwarded_rate_hz": (None if self.forwarded_rate_hz is None
+                                      else round(self.forwarded_rate_hz, 2))}
 
 
 Listener = Callable[[BridgeUpdate], None]
@@ -240,7 +244,9 @@ class PoseBridge:
             return (len(self._arrivals) - 1) / (span_ns * 1e-9) if span_ns > 0 else 0.0
 
     def stats(self, now_ns: int) -> list[DroneBridgeStats]:
-        """Per drone, fleet order: frames received, tracked ratio, pose age, last status."""
+        """Per drone, fleet order: frames received, tracked ratio, pose age, last status, and
+        the forwarded rate when the forwarder reports one."""
+        rates = self._forwarded_rates()
         with self._lock:
             frames = self._frames
             out = []
@@ -251,8 +257,17 @@ class PoseBridge:
                     drone=drone, frames_received=int(self._received[i]),
                     frames_tracked=int(self._tracked[i]),
                     tracked_ratio=int(self._tracked[i]) / frames if frames else 0.0,
-                    pose_age_s=age, last_status=TrackStatus(int(self._last_status[i])).name))
+                    pose_age_s=age, last_status=TrackStatus(int(self._last_status[i])).name,
+                    forwarded_rate_hz=rates.get(drone)))
             return out
+
+    def _forwarded_rates(self) -> dict[str, float]:
+        # PositionForwarder.stats().drones[name].rate_hz, for any forwarder that reports it
+        stats = getattr(self._forwarder, "stats", None)
+        if stats is None:
+            return {}
+        drones = getattr(stats(), "drones", {})
+        return {name: float(s.rate_hz) for name, s in drones.items()}
 
     @property
     def frames(self) -> int:

@@ -115,9 +115,9 @@ def test_true_poses_reach_every_estimator_through_qtm_rt_and_cflib(
             source.set_handler(bridge.handle)
             with source, forwarder:
                 forwarder.start()
-                wait_until(lambda: all(s.forwarded >= 25 for s in
+                wait_until(lambda: all(s.forwarded >= 60 for s in
                                        forwarder.stats().drones.values()),
-                           "25 positions forwarded to every drone")
+                           "60 positions forwarded to every drone (more than 1 s at 50 Hz)")
                 for name, uri in zip(names, uris, strict=True):
                     state = mock.drone(uri).state
                     np.testing.assert_allclose(state.estimate_position_m, state.position_m,
@@ -129,6 +129,8 @@ def test_true_poses_reach_every_estimator_through_qtm_rt_and_cflib(
                 assert all(s.tracked_ratio == 1.0 for s in stats.values())
                 assert all(s.pose_age_s is not None and s.pose_age_s < 0.5
                            for s in stats.values())
+                rates = [s.forwarded_rate_hz for s in stats.values()]
+                assert all(r is not None and 40.0 <= r <= 60.0 for r in rates), rates
                 assert 50.0 <= bridge.mocap_rate_hz() <= 150.0
                 views = bridge.latest_views()
                 assert views is not None and views.views is not None
