@@ -463,3 +463,25 @@ def test_the_viewer_path_streams_or_says_why_not(flight: Path,
     monkeypatch.setattr(rr.RecordingStream, "spawn", in_memory)
     assert replay(str(flight), "--speed", "1000") == 0  # 3 s of flight paced into ~3 ms
     assert len(spawned) == 1
+
+
+def test_rerun_imports_the_mcap_file_itself_and_decodes_the_foxglove_poses(
+        flight: Path) -> None:
+    """The recording opens with Rerun's own MCAP import (no cfswarm code on the way): the
+    Foxglove protobuf poses become 3D poses with the recorded values, the log becomes text."""
+    from rerun.chunk import McapReader
+
+    reader = McapReader(flight, include_topic_regex=["/cf01/pose", "/log"])
+    rows: dict[str, list[Any]] = {}
+    for chunk in reader.stream().to_chunks():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith(("translations", ":text")):
+                rows.setdefault(f"{chunk.entity_path}|{name}", []).extend(
+                    batch.column(name).to_pylist())
+    translations = next(v for k, v in rows.items() if "/cf01/pose" in k and "translations" in k)
+    assert len(translations) == sum(1 for s in range(STEPS) if not occluded(0, s))
+    first = np.array(translations[0]).reshape(-1)[:3]
+    np.testing.assert_allclose(first, position(0, 0), atol=1e-6)
+    texts = [t for k, v in rows.items() if "/log" in k for t in v]
+    assert any("too close to cf02" in str(t) for t in texts)
