@@ -33,6 +33,7 @@ from qtm_rt.protocol import QRTCommandException, QTMProtocol
 from qtm_rt.qrt import QRTConnection
 from qtm_rt.receiver import Receiver
 
+from cfswarm.aio import run_loop
 from cfswarm.clock import Clock, RealClock
 from cfswarm.config.fleet import MocapConfig, MocapOrigin
 from cfswarm.errors import MocapError
@@ -291,7 +292,7 @@ class QualisysSource(QueuedSource):
         self._closing = False
         loop = asyncio.new_event_loop()
         self._loop = loop
-        self._thread = threading.Thread(target=_run_loop, args=(loop,), daemon=True,
+        self._thread = threading.Thread(target=run_loop, args=(loop,), daemon=True,
                                         name=f"qualisys-{self.host}:{self.port}")
         self._thread.start()
         future = asyncio.run_coroutine_threadsafe(self._connect(), loop)
@@ -467,18 +468,3 @@ class QualisysSource(QueuedSource):
         protocol.transport.close()
         with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(asyncio.shield(protocol.closed), self.timeout_s)
-
-
-def _run_loop(loop: asyncio.AbstractEventLoop) -> None:
-    """Run ``loop`` until stopped, then finish its tasks and close it (the source's thread)."""
-    asyncio.set_event_loop(loop)
-    try:
-        loop.run_forever()
-    finally:
-        pending = asyncio.all_tasks(loop)
-        for task in pending:
-            task.cancel()
-        loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
-        loop.run_until_complete(loop.shutdown_asyncgens())
-        loop.run_until_complete(loop.shutdown_default_executor())
-        loop.close()

@@ -37,6 +37,7 @@ from xml.sax.saxutils import escape
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from cfswarm.aio import run_loop
 from cfswarm.config.fleet import MocapOrigin
 from cfswarm.mocap.frames import NO_OFFSET, QTM_RT, FloatArray, Pose, from_arena_many
 
@@ -632,19 +633,6 @@ class QtmServerHandle:
         return asyncio.run_coroutine_threadsafe(run(), self._loop).result(timeout_s)
 
 
-def _run_loop(loop: asyncio.AbstractEventLoop) -> None:
-    asyncio.set_event_loop(loop)
-    try:
-        loop.run_forever()
-    finally:
-        pending = asyncio.all_tasks(loop)
-        for task in pending:
-            task.cancel()
-        loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
-        loop.run_until_complete(loop.shutdown_asyncgens())
-        loop.close()
-
-
 def start_in_thread(bodies: Sequence[str], scenario: Scenario,
                     options: QtmServerOptions | None = None, host: str = "127.0.0.1",
                     port: int = 0, timeout_s: float = 5.0) -> QtmServerHandle:
@@ -654,7 +642,7 @@ def start_in_thread(bodies: Sequence[str], scenario: Scenario,
     """
     server = QtmServer(bodies, scenario, options, host, port)
     loop = asyncio.new_event_loop()
-    thread = threading.Thread(target=_run_loop, args=(loop,), name=f"qtm-server-{port}",
+    thread = threading.Thread(target=run_loop, args=(loop,), name=f"qtm-server-{port}",
                               daemon=True)
     thread.start()
     handle = QtmServerHandle(server, loop, thread)
