@@ -17,6 +17,7 @@ from cfswarm.errors import CfswarmError, UsageError
 # Sub-command modules, in the order `cfswarm --help` lists them.
 COMMAND_MODULES: tuple[str, ...] = (
     "cfswarm.commands.check",
+    "cfswarm.commands.fly",
     "cfswarm.commands.sim",
     "cfswarm.commands.sweep",
     "cfswarm.commands.field",

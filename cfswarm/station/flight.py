@@ -1,0 +1,372 @@
+"""One flight of a fleet: connect → preflight → arm → takeoff → mission → land → disarm → close.
+
+:class:`Flight` sets the station up and tears it down: radio hubs (cflib links), the pose source
+and the pose bridge (with the position forwarder), the controller processes, the safety
+supervisor and the recorder; :class:`~cfswarm.station.flight_loop.FlightLoop` flies. With
+``mock`` the fleet's drones are emulated behind cflib on a real clock and the mocap is the mock
+source sampling their true poses; everything above that is the same code.
+
+Before takeoff: every drone tracked (bounded wait), an estimator reset, the estimates given time
+to settle on the forwarded mocap positions, then :func:`~cfswarm.station.preflight.preflight`;
+a refusal raises :class:`PreflightRefused` (exit 5) with one line per reason (nothing flew).
+
+Operator stop (:meth:`Flight.operator_stop`, SIGINT while :meth:`Flight.run` runs in the main
+thread): the first lands every drone, the second stops every motor (emergency stop). Before
+takeoff it ends the run (exit 130, nothing flew). Everything is closed in ``finally`` in the order
+controllers, source, forwarder, spare radios, hubs, recorder, mock world.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import signal
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from cfswarm.clock import RealClock
+from cfswarm.config.fleet import FleetConfig
+from cfswarm.errors import CfswarmError, UsageError
+from cfswarm.mocap.source import PoseSource, QueuedSource
+from cfswarm.mock import MockRadio
+from cfswarm.radio.plan import plan_radios
+from cfswarm.record import Recorder, default_recording_path
+from cfswarm.station import flight_steps as steps
+from cfswarm.station.bridge import BridgeUpdate, PoseBridge
+from cfswarm.station.controllers import ControllerPool
+from cfswarm.station.fault_plan import FaultPlan
+from cfswarm.station.flight_events import EventLog, FlightOutcome
+from cfswarm.station.flight_faults import FaultInjector
+from cfswarm.station.flight_loop import FlightLoop, positions_of, yaws_of
+from cfswarm.station.flight_view import FlightView
+from cfswarm.station.preflight import PreflightState, preflight
+from cfswarm.station.radio_connect import Require
+from cfswarm.station.radio_hub import RadioHubs
+from cfswarm.station.safety import SafetySupervisor
+from cfswarm.station.spare_radio import forwarder_for_hubs
+
+__all__ = ["Flight", "FlightOptions", "FlightOutcome", "PreflightRefused", "flight_exit_line"]
+
+_TRACK_WAIT_S = 3.0
+_ESTIMATE_WAIT_S = 4.0
+_POLL_S = 0.02
+
+
+class PreflightRefused(CfswarmError):
+    """Preflight refused to take off; the message is the summary and one line per reason."""
+
+    exit_code = steps.EXIT_PREFLIGHT
+
+
+class _Interrupted(Exception):
+    """Operator stop before anything flew."""
+
+
+@dataclass(frozen=True)
+class FlightOptions:
+    """What ``cfswarm fly`` asks for (seconds; ``duration_s`` None: see
+    :func:`~cfswarm.station.flight_steps.mission_length_s`)."""
+
+    mock: bool = False
+    duration_s: float | None = None
+    faults: Sequence[str] = ()
+    record_path: Path | None = None
+    """None: :func:`~cfswarm.record.default_recording_path`."""
+    require: Require | None = None
+    """None: the fleet's ``radio.require``."""
+    live: bool = True
+    command_line: Sequence[str] = ()
+    cache_dir: Path | None = None
+    """cflib's TOC cache (default: ``<recording.folder>/.toc-cache``)."""
+    mock_options: Mapping[str, Any] = field(default_factory=dict)
+    """Extra :func:`~cfswarm.mock.mock_radio` options."""
+    mock_off: Sequence[str] = ()
+    """With ``mock``: these drones are switched off before connecting."""
+    pool_start_method: str | None = None
+
+
+class Flight:
+    """One run of ``cfswarm fly`` (see the module docstring). Call :meth:`run` once.
+
+    ``out`` prints one line (default: stdout), used when there is no live view.
+    """
+
+    def __init__(self, fleet: FleetConfig, options: FlightOptions,
+                 out: Callable[[str], None] | None = None) -> None:
+        if not options.mock and options.faults:
+            raise UsageError("--faults needs --mock (faults are injected into the emulated "
+                             "drones)", prog="cfswarm fly")
+        if not options.mock and fleet.mocap.type == "mock":
+            raise UsageError(f"{fleet.path.name}: mocap type mock needs --mock",
+                             prog="cfswarm fly")
+        names = [d.name for d in fleet.drones]
+        for name in options.mock_off:
+            if name not in names:
+                raise UsageError(f"--mock-off {name!r} is not in {fleet.path.name}",
+                                 prog="cfswarm fly")
+        self.fleet = fleet
+        self.options = options
+        self.plan = FaultPlan.parse(list(options.faults), names)
+        self.clock = RealClock()
+        self.outcome = FlightOutcome()
+        self.mission_length_s = steps.mission_length_s(options.duration_s, options.mock,
+                                                       fleet.sim.duration_s)
+        self.log = EventLog(self.clock, self.outcome,
+                            out or (lambda line: print(line, flush=True)))
+        self._stops = 0
+        self._stops_done = 0
+        self._stop_lock = threading.Lock()
+        self._loop: FlightLoop | None = None
+
+    # --- operator --------------------------------------------------------------------------
+
+    def operator_stop(self) -> None:
+        """Ctrl-C: the first lands everyone, the second stops every motor. Any thread."""
+        with self._stop_lock:
+            self._stops += 1
+
+    def _on_sigint(self, _signum: int, _frame: FrameType | None) -> None:
+        self.operator_stop()
+
+    @contextmanager
+    def _sigint(self) -> Iterator[None]:
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        previous = signal.signal(signal.SIGINT, self._on_sigint)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+    def _new_stops(self) -> int:
+        with self._stop_lock:
+            new, self._stops_done = self._stops - self._stops_done, self._stops
+        return new
+
+    def _check_stop_before_takeoff(self) -> None:
+        if self._new_stops():
+            raise _Interrupted
+
+    # --- the run ---------------------------------------------------------------------------
+
+    def run(self) -> FlightOutcome:
+        """Fly; returns the outcome. Raises the one-line CfswarmError of a fleet, radio, mocap
+        or preflight problem (nothing flew then); closes everything whatever happened."""
+        with self._sigint():
+            try:
+                with ExitStack() as stack:
+                    try:
+                        self._run(stack)
+                    finally:  # still recorded: the recorder closes with the stack
+                        self.log.phase("close", "closing the controllers, mocap, links and "
+                                       "recording")
+            except _Interrupted:
+                self.log.event("phase.aborted", "operator stop before takeoff: nothing flew")
+                self.outcome.exit_code = steps.EXIT_INTERRUPTED
+            finally:
+                if self.log.view is not None:
+                    self.log.view.close()
+        return self.outcome
+
+    def _run(self, stack: ExitStack) -> None:
+        fleet = self.fleet
+        world: MockRadio | None = None
+        if self.options.mock:
+            world = stack.enter_context(self._mock_world())
+            self.outcome.world = world
+        recorder = self._open_recorder()
+        stack.callback(recorder.close)
+        self.log.recorder = recorder
+        recorder.field_and_arena(self.clock.now_ns(), fleet.field, fleet.arena)
+        self.log.view = FlightView(fleet, self.options.live, self.options.mock, self.log.out)
+        self.log.view.mission_length_s = self.mission_length_s
+
+        self.log.phase("connect", f"connecting to {len(fleet.drones)} drones")
+        hubs = RadioHubs(fleet, self.clock, cache_dir=self._cache_dir(),
+                         connect_timeout_s=fleet.radio.connect_timeout_s,
+                         setpoint_mode=fleet.radio.setpoint,
+                         control_rate_hz=fleet.controller.rate_hz,
+                         reconnect_attempts=fleet.radio.reconnect_attempts)
+        stack.callback(hubs.close)  # callbacks run last first: the hubs after the forwarder
+        require = self.options.require if self.options.require is not None else fleet.radio.require
+        report = hubs.connect(require)
+        for missing in report.missing:
+            self.log.event("radio.missing", f"{missing.drone} did not answer: {missing.reason}",
+                           missing.drone, "warning")
+        answered = set(hubs.drones())
+        flying = dataclasses.replace(fleet, drones=tuple(d for d in fleet.drones
+                                                         if d.name in answered))
+        self._check_stop_before_takeoff()
+
+        forwarder, spares = forwarder_for_hubs(flying, hubs, self.clock,
+                                               spare_dongles=fleet.radio.spare_dongles)
+        stack.callback(spares.close)
+        stack.callback(forwarder.stop)
+        bridge = PoseBridge(flying, forwarder=forwarder, clock_now_ns=self.clock.now_ns,
+                            listeners=[lambda u: self._record_frame(recorder, u)])
+        source = self._open_source(world, flying)
+        stack.callback(source.close)
+        self._feed(stack, source, bridge)
+        forwarder.start()
+
+        self._preflight(flying, hubs, bridge)
+        # 60 % of the control period: on a loaded 2-core machine 40 % missed a few steps a second
+        pool = ControllerPool(flying.drones, fleet.field.scale, initial_headings=yaws_of(bridge),
+                              deadline_s=0.6 / fleet.controller.rate_hz,
+                              start_method=self.options.pool_start_method)
+        stack.callback(pool.close)
+        injector = None
+        if world is not None:  # under mock the source is a MockPoseSource: it can hide bodies
+            injector = FaultInjector(world, {d.name: d for d in flying.drones},
+                                     source, pool)  # type: ignore[arg-type]
+        loop = self._loop = FlightLoop(
+            flying, self.clock, hubs, bridge, pool, SafetySupervisor(flying), self.log, recorder,
+            mission_length_s=self.mission_length_s, plan=self.plan, injector=injector,
+            new_stops=self._new_stops)
+        try:
+            loop.fly()
+        finally:
+            self._finish(loop, hubs)
+
+    # --- set-up ----------------------------------------------------------------------------
+
+    @contextmanager
+    def _mock_world(self) -> Iterator[MockRadio]:
+        from cfswarm.mock import faults, mock_radio
+
+        uris = {d.name: d.uri for d in self.fleet.drones}
+        options = {"arming_required": True, **self.options.mock_options}
+        with mock_radio(self.fleet, clock=self.clock, **options) as world:
+            for name in self.options.mock_off:
+                world.inject(uris[name], faults.PowerOff())
+            yield world
+
+    def _open_recorder(self) -> Recorder:
+        path = self.options.record_path or default_recording_path(self.fleet, datetime.now(UTC))
+        recorder = Recorder(path, fleet=self.fleet, command_line=list(self.options.command_line),
+                            clock=self.clock)
+        self.outcome.recording = Path(path)
+        return recorder
+
+    def _cache_dir(self) -> Path:
+        folder = self.options.cache_dir or self.fleet.recording.folder / ".toc-cache"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"TOC cache {folder}: {exc.strerror or exc}",
+                             prog="cfswarm fly") from None
+        return folder
+
+    def _open_source(self, world: MockRadio | None, fleet: FleetConfig) -> PoseSource:
+        from cfswarm.mocap.sources import open_source
+
+        if world is None:
+            return open_source(fleet.mocap, clock=self.clock, fleet_folder=fleet.path.parent)
+        from cfswarm.mocap.mock_source import MockPoseSource, truth_from_mock
+
+        truth = truth_from_mock(world, fleet)
+        if fleet.mocap.type == "mock":
+            return MockPoseSource.from_config(fleet.mocap, truth, self.clock)
+        return MockPoseSource(truth, clock=self.clock, rate_hz=100.0)
+
+    def _feed(self, stack: ExitStack, source: PoseSource, bridge: PoseBridge) -> None:
+        """The bridge runs in the source's thread where it has one, else in a thread here."""
+        if isinstance(source, QueuedSource):
+            source.set_handler(bridge.handle)
+            source.open()
+            return
+        source.open()
+        stop = threading.Event()
+        thread = threading.Thread(target=bridge.run, args=(source, stop),
+                                  name="cfswarm-fly-bridge", daemon=True)
+        thread.start()
+
+        def halt() -> None:
+            stop.set()
+            thread.join(timeout=2.0)
+
+        stack.callback(halt)
+
+    @staticmethod
+    def _record_frame(recorder: Recorder, update: BridgeUpdate) -> None:
+        recorder.mocap_frame(update.frame)
+        recorder.poses(update.frame.arrival_ns, update.tracked)
+
+    def _preflight(self, fleet: FleetConfig, hubs: RadioHubs, bridge: PoseBridge) -> None:
+        self.log.phase("preflight", "estimator reset, then the takeoff checks")
+        names = [d.name for d in fleet.drones]
+        self._wait(lambda: all(p is not None for p in positions_of(bridge).values()),
+                   _TRACK_WAIT_S)
+        hubs.reset_estimator()
+
+        def settled() -> bool:
+            telemetry, positions = hubs.telemetry(), positions_of(bridge)
+            return all(steps.estimate_gap_m(telemetry.get(n), positions[n])
+                       <= 0.5 * steps.AT_ALTITUDE_M for n in names)
+
+        self._wait(settled, _ESTIMATE_WAIT_S)
+        telemetry, positions = hubs.telemetry(), positions_of(bridge)
+        states = {n: PreflightState(
+            connected=telemetry[n].connected, battery_v=telemetry[n].battery_v,
+            tracked=positions[n] is not None, mocap_position_m=positions[n],
+            estimate_position_m=telemetry[n].estimate_m) for n in names}
+        result = preflight(fleet, plan_radios(fleet), states)
+        self.outcome.preflight = result
+        if not result.ok:
+            for d in result.drones:
+                for reason in d.reasons:
+                    self.log.event("preflight.refused", f"{d.drone}: {reason}", d.drone,
+                                   "error")
+            if self.log.view is not None:
+                self.log.view.table(result.table())
+            raise PreflightRefused("\n".join([f"cfswarm fly: {result.summary()}",
+                                              *(f"  {m}" for m in result.messages())]))
+        self.log.event("preflight.passed", result.summary())
+        self._check_stop_before_takeoff()
+
+    def _wait(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Poll ``done`` until true or ``timeout_s``; an operator stop ends the wait."""
+        end = self.clock.now_ns() + round(timeout_s * 1e9)
+        while not done():
+            if self.clock.now_ns() > end:
+                return False
+            self._check_stop_before_takeoff()
+            self.clock.sleep_until(self.clock.now_ns() + round(_POLL_S * 1e9))
+        return True
+
+    def _finish(self, loop: FlightLoop, hubs: RadioHubs) -> None:
+        out = self.outcome
+        out.phases = dict(loop.phase)
+        out.mission_s = loop.mission_s
+        out.took_off = loop.took_off
+        stats = hubs.setpoint_stats()
+        mission = max(loop.mission_s, 1e-9)
+        out.setpoints_sent = {n: s.sent for n, s in stats.items()}
+        out.setpoint_rate_hz = {n: s.sent / mission for n, s in stats.items()}
+        if not loop.took_off:
+            out.exit_code = steps.EXIT_INTERRUPTED
+            self.log.event("flight.incomplete", "nothing took off", level="warning")
+            return
+        not_down = [n for n, p in loop.phase.items() if p not in ("landed", "idle")]
+        if loop.estopped or not_down:
+            out.exit_code = steps.EXIT_NOT_LANDED
+            self.log.event("flight.incomplete", "emergency-stopped or not down: "
+                           f"{', '.join(sorted(loop.estopped | set(not_down)))}", level="error")
+        else:
+            self.log.event("flight.done", f"mission {loop.mission_s:.1f} s; every drone that "
+                           "flew is down")
+
+
+def flight_exit_line(outcome: FlightOutcome) -> str:
+    """The one line ``cfswarm fly`` prints at the end."""
+    rates = outcome.setpoint_rate_hz.values()
+    rate = f", setpoints {min(rates):.1f}–{max(rates):.1f} Hz per drone" if rates else ""
+    where = f"; recording {outcome.recording}" if outcome.recording is not None else ""
+    return (f"cfswarm fly: mission {outcome.mission_s:.1f} s, {len(outcome.took_off)} drones "
+            f"flew{rate}{where}")

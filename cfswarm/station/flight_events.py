@@ -1,0 +1,70 @@
+"""The events of one flight: to the recording, the operator's view and the flight's outcome.
+
+Kinds: ``phase.<name>`` for every phase change, ``safety.<code>`` for every safety action,
+``fault.<kind>`` for every injected fault, and ``preflight.*``, ``radio.missing``,
+``drone.landed``, ``drone.not_landed``, ``flight.done`` / ``flight.incomplete``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cfswarm.clock import Clock
+from cfswarm.mock import MockRadio
+from cfswarm.record import Recorder
+from cfswarm.record.messages import Level
+from cfswarm.station.flight_steps import EXIT_OK
+from cfswarm.station.flight_view import FlightView
+from cfswarm.station.preflight import PreflightReport
+
+
+@dataclass
+class FlightOutcome:
+    """What a flight did: the exit status, the events in order, and per-drone figures."""
+
+    exit_code: int = EXIT_OK
+    events: list[tuple[int, str, str | None, str]] = field(default_factory=list)
+    """(t_ns, kind, drone, message), in order."""
+    phases: dict[str, str] = field(default_factory=dict)
+    """Each drone's last phase (``landed``, ``stopped``, ...)."""
+    recording: Path | None = None
+    mission_s: float = 0.0
+    setpoints_sent: dict[str, int] = field(default_factory=dict)
+    setpoint_rate_hz: dict[str, float] = field(default_factory=dict)
+    """Setpoints sent ÷ mission time (a drone that landed early has a lower figure)."""
+    world: MockRadio | None = None
+    """The emulated drones (``mock`` only), kept after the flight for inspection."""
+    preflight: PreflightReport | None = None
+    took_off: tuple[str, ...] = ()
+
+    def kinds(self, drone: str | None = None) -> list[str]:
+        """The event kinds in order (of ``drone``'s events only, if given)."""
+        return [k for _, k, d, _ in self.events if drone is None or d == drone]
+
+
+class EventLog:
+    """Sends each event to the recorder (once open), the view (once open) and the outcome."""
+
+    def __init__(self, clock: Clock, outcome: FlightOutcome,
+                 out: Callable[[str], None]) -> None:
+        self.clock = clock
+        self.outcome = outcome
+        self.out = out
+        self.recorder: Recorder | None = None
+        self.view: FlightView | None = None
+
+    def phase(self, name: str, message: str) -> None:
+        self.event(f"phase.{name}", message)
+
+    def event(self, kind: str, message: str, drone: str | None = None,
+              level: Level = "info") -> None:
+        now = self.clock.now_ns()
+        self.outcome.events.append((now, kind, drone, message))
+        if self.recorder is not None:
+            self.recorder.event(now, kind, message, drone, level)
+        if self.view is not None:
+            self.view.event(kind, message, level)
+        elif kind.startswith("phase.") or level in ("warning", "error"):
+            self.out(f"{kind}: {message}")

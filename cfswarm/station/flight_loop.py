@@ -1,0 +1,332 @@
+"""The flying part of a flight: arm → takeoff → mission (the control loop) → land → disarm.
+
+:class:`FlightLoop` holds the per-drone phases (``idle``, ``taking_off``, ``flying``,
+``landing``, ``landed``, ``stopped``) and carries out every safety action at one place
+(:meth:`FlightLoop.carry_out`). A mission tick, at the control rate: due faults, the bridge's
+newest local views → :meth:`ControllerPool.step` → :meth:`SafetySupervisor.update` (actions
+carried out) → :meth:`SafetySupervisor.limit_setpoints` → hover setpoints (body-frame velocity,
+the drone's altitude, no yaw rate) to the hubs → headings back to the bridge. During takeoff
+and landing the same safety step runs without the controllers.
+
+A drone the supervisor lands whose link is lost gets its ``land`` once the link is back (the
+firmware levels it out after 0.5 s without setpoints and stops its motors after 2 s meanwhile).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+from cfswarm.clock import Clock
+from cfswarm.config.fleet import FleetConfig
+from cfswarm.errors import CfswarmError
+from cfswarm.record import Recorder
+from cfswarm.station import flight_steps as steps
+from cfswarm.station.bridge import PoseBridge
+from cfswarm.station.controllers import ControllerPool, StepResult
+from cfswarm.station.fault_plan import FaultPlan
+from cfswarm.station.flight_events import EventLog
+from cfswarm.station.flight_faults import FaultInjector
+from cfswarm.station.radio_hub import RadioHubs
+from cfswarm.station.safety import (
+    AIRBORNE,
+    DroneObservation,
+    Phase,
+    SafetyAction,
+    SafetySupervisor,
+)
+from cfswarm.station.telemetry import Telemetry
+
+ARM_WAIT_S = 3.0
+SETTLE_MARGIN_S = 3.0
+"""Added to a takeoff's or a landing's planned time before the station stops waiting."""
+POLL_S = 0.02
+
+
+def positions_of(bridge: PoseBridge) -> dict[str, steps.Vec3 | None]:
+    """Each drone's newest tracked position (arena frame, m); None where not tracked."""
+    positions, _tracked = bridge.positions()
+    return {name: steps.finite3(positions[i]) for i, name in enumerate(bridge.drones)}
+
+
+def yaws_of(bridge: PoseBridge) -> dict[str, float]:
+    """Each drone's newest mocap yaw (rad); 0 where unknown."""
+    update = bridge.latest()
+    if update is None:
+        return {name: 0.0 for name in bridge.drones}
+    q = update.tracked.quaternions_xyzw
+    return {name: steps.yaw_from_quaternion(q[i]) for i, name in enumerate(bridge.drones)}
+
+
+class FlightLoop:
+    """Flies ``fleet`` (the drones that answered) from the ground and back (module docstring).
+
+    ``new_stops`` returns how many operator stops arrived since it was last called.
+    """
+
+    def __init__(self, fleet: FleetConfig, clock: Clock, hubs: RadioHubs, bridge: PoseBridge,
+                 pool: ControllerPool, safety: SafetySupervisor, log: EventLog,
+                 recorder: Recorder, *, mission_length_s: float, plan: FaultPlan,
+                 injector: FaultInjector | None, new_stops: Callable[[], int]) -> None:
+        self.fleet = fleet
+        self.clock = clock
+        self.hubs = hubs
+        self.bridge = bridge
+        self.pool = pool
+        self.safety = safety
+        self.log = log
+        self.recorder = recorder
+        self.mission_length_s = mission_length_s
+        self.plan = plan
+        self.injector = injector
+        self._new_stops = new_stops
+        self.drones = {d.name: d for d in fleet.drones}
+        self.phase: dict[str, Phase] = {name: "idle" for name in self.drones}
+        self.estopped: set[str] = set()
+        self._land_by_ns: dict[str, int] = {}
+        self._pending_land: dict[str, bool] = {}
+        """Drones to land that the radio could not reach yet (link lost): name → fast."""
+        self._hover_all = False
+        self._last_telemetry_ns = 0
+        self.mission_s = 0.0
+        self.took_off: tuple[str, ...] = ()
+
+    # --- the phases ------------------------------------------------------------------------
+
+    def fly(self) -> None:
+        """Arm, take off, fly the mission, and always land what is up and disarm."""
+        try:
+            self.log.phase("arm", "arming")
+            self.hubs.arm(True)
+            if not self._wait(lambda: all("can_fly" in t.supervisor_flags
+                                          for t in self.hubs.telemetry().values()), ARM_WAIT_S):
+                self.log.event("arm.timeout", f"not every drone reported can_fly within "
+                               f"{ARM_WAIT_S:g} s; taking off those that can", level="warning")
+            if self._new_stops():
+                self.log.event("safety.operator.stop", "operator stop before takeoff: "
+                               "nothing takes off", level="warning")
+                return
+            self._takeoff()
+            self._mission()
+        finally:
+            self._land_all()
+            self.log.phase("disarm", "disarming")
+            self.hubs.arm(False, [n for n, p in self.phase.items() if p == "landed"])
+
+    def _takeoff(self) -> None:
+        ready = [n for n, t in self.hubs.telemetry().items() if "can_fly" in t.supervisor_flags]
+        if not ready:
+            raise CfswarmError("cfswarm fly: no drone reports can_fly after arming: nothing "
+                               "took off")
+        self.log.phase("takeoff", f"taking off {len(ready)} drones together")
+        by_altitude: dict[float, list[str]] = {}
+        for name in ready:
+            by_altitude.setdefault(self.drones[name].altitude_m, []).append(name)
+        for altitude, names in by_altitude.items():
+            self.hubs.takeoff(altitude, steps.takeoff_duration_s(altitude), names)
+            for name in names:
+                self.phase[name] = "taking_off"
+        self.took_off = tuple(ready)
+        longest = max(steps.takeoff_duration_s(a) for a in by_altitude) + SETTLE_MARGIN_S
+        end = self.clock.now_ns() + round(longest * 1e9)
+        while self.clock.now_ns() < end:
+            self._monitor(None)
+            positions = positions_of(self.bridge)
+            if all(self.phase[n] != "taking_off"
+                   or _at_altitude(positions[n], self.drones[n].altitude_m) for n in ready):
+                break
+            self._sleep(POLL_S)
+        for name in ready:
+            if self.phase[name] == "taking_off":
+                self.phase[name] = "flying"
+
+    def _mission(self) -> None:
+        length = self.mission_length_s
+        self.log.phase("mission", "flying the method" + (
+            f" for {length:g} s" if length != float("inf") else " until stopped (Ctrl-C)"))
+        period_ns = round(1e9 / self.fleet.controller.rate_hz)
+        start = self.clock.now_ns()
+        next_ns = start
+        while True:
+            now = self.clock.now_ns()
+            self.mission_s = (now - start) / 1e9
+            if self.mission_s >= length or not any(p == "flying" for p in self.phase.values()):
+                break
+            if self.injector is not None:
+                for fault in self.plan.due(self.mission_s):
+                    line = self.injector.apply(fault, now)
+                    self.log.event(f"fault.{fault.kind}", line, fault.drone, "warning")
+            self._control(now)
+            next_ns += period_ns
+            if next_ns <= self.clock.now_ns():
+                next_ns = self.clock.now_ns() + period_ns  # late: skip the step, do not burst
+            self.clock.sleep_until(next_ns)
+
+    def _land_all(self) -> None:
+        airborne = [n for n, p in self.phase.items() if p in ("taking_off", "flying")]
+        landing = [n for n, p in self.phase.items() if p == "landing"]
+        if not airborne and not landing:
+            return
+        self.log.phase("land", f"landing {len(airborne) + len(landing)} drones together")
+        for name in airborne:
+            self._land(name)
+        bound_s = max(steps.land_duration_s(d.altitude_m) for d in self.drones.values()
+                      ) + 2 * SETTLE_MARGIN_S
+        end = self.clock.now_ns() + round(bound_s * 1e9)
+        while any(p == "landing" for p in self.phase.values()) and self.clock.now_ns() < end:
+            self._monitor(None)
+            self._sleep(POLL_S)
+        for name, phase in self.phase.items():
+            if phase == "landing":
+                self.log.event("drone.not_landed", f"{name}: not down within {bound_s:g} s",
+                               name, "error")
+
+    # --- one control step ------------------------------------------------------------------
+
+    def _control(self, now: int) -> None:
+        update = self.bridge.latest_views()
+        flying = [n for n, p in self.phase.items() if p == "flying"]
+        views = {}
+        if update is not None and update.views is not None:
+            views = {name: update.views[i] for i, name in enumerate(self.bridge.drones)
+                     if name in flying}
+        result = self.pool.step(views, now)
+        holds = self._monitor(result)
+        flying = [n for n, p in self.phase.items() if p == "flying"]
+        positions = positions_of(self.bridge)
+        airborne = {n: p for n, p in positions.items()
+                    if p is not None and self.phase.get(n) in AIRBORNE}
+        wanted: dict[str, steps.Vec2] = {}
+        for name in flying:
+            step = result[name]
+            if self._hover_all or step.setpoint is None:
+                wanted[name] = (0.0, 0.0)
+            elif name in holds or steps.safety_status(step.status) in ("late", "restarting"):
+                wanted[name] = self.safety.last_safe_velocity(name)
+            else:
+                wanted[name] = step.setpoint.velocity_m_s
+        limits = self.safety.limit_setpoints(now, airborne, wanted)
+        for action in limits.actions:
+            self.carry_out(action)
+        yaws = yaws_of(self.bridge)
+        setpoints = {}
+        for name in flying:
+            vx, vy = steps.to_body(limits.velocities_m_s[name], yaws.get(name, 0.0))
+            setpoints[name] = (vx, vy, self.drones[name].altitude_m, 0.0)
+        self.hubs.send_setpoints(setpoints, now)
+        self.bridge.share_headings(result.headings())
+        for name, view in views.items():
+            if view is not None:
+                self.recorder.local_view(now, name, view)
+        for name in flying:
+            sp = result[name].setpoint
+            if sp is not None:
+                self.recorder.setpoint(now, name, sp)
+
+    def _monitor(self, result: StepResult | None) -> set[str]:
+        """One safety step: operator stops, observations → actions carried out, landings
+        finished, telemetry recorded, the view redrawn. Returns the drones to hold."""
+        now = self.clock.now_ns()
+        for _ in range(self._new_stops()):
+            for action in self.safety.operator_stop(now):
+                self.carry_out(action)
+        telemetry = self.hubs.telemetry(now)
+        positions = positions_of(self.bridge)
+        observations: dict[str, DroneObservation] = {}
+        for name, phase in self.phase.items():
+            status = steps.safety_status(result[name].status) if result is not None else "ok"
+            observations[name] = steps.observation(
+                phase, telemetry.get(name), positions[name],
+                self.bridge.pose_age_s(name, now), status)
+        holds = set()
+        for action in self.safety.update(now, observations):
+            if action.kind == "hold" and action.drone is not None:
+                holds.add(action.drone)
+            self.carry_out(action)
+        self._retry_landings()
+        self._landings_done(now, positions)
+        self._record_telemetry(now, telemetry)
+        if self.log.view is not None:
+            self.log.view.update(now, self.mission_s, self.phase, telemetry, self.bridge,
+                                 result)
+        return holds
+
+    # --- safety actions --------------------------------------------------------------------
+
+    def carry_out(self, action: SafetyAction) -> None:
+        """Record ``action`` and do what it says (see ``safety.ActionKind``)."""
+        fields = action.event_fields()
+        self.log.event(str(fields["kind"]), action.message, action.drone,
+                       "error" if action.level == "error" else
+                       "warning" if action.level == "warning" else "info")
+        targets = list(self.phase) if action.drone is None else [action.drone]
+        if action.kind in ("land", "land_now"):
+            for name in targets:
+                self._land(name, fast=action.kind == "land_now")
+        elif action.kind == "emergency_stop":
+            names = [n for n in targets if self.phase.get(n) != "stopped"]
+            self.hubs.emergency_stop(names)
+            for name in names:
+                self.phase[name] = "stopped"
+                self.estopped.add(name)
+                self._pending_land.pop(name, None)
+        elif action.kind == "hover" and action.drone is None:
+            self._hover_all = True
+
+    def _land(self, name: str, *, fast: bool = False) -> None:
+        phase = self.phase.get(name)
+        if phase not in ("taking_off", "flying") and not (fast and phase == "landing"):
+            return
+        self.phase[name] = "landing"
+        self._pending_land[name] = fast
+        self._land_by_ns[name] = 2**62
+        self._retry_landings()
+
+    def _retry_landings(self) -> None:
+        for name, fast in list(self._pending_land.items()):
+            duration = steps.land_duration_s(self.drones[name].altitude_m, fast)
+            if self.hubs.land(0.0, duration, [name]):
+                del self._pending_land[name]
+                self._land_by_ns[name] = self.clock.now_ns() + round(
+                    (duration + SETTLE_MARGIN_S) * 1e9)
+
+    def _landings_done(self, now: int, positions: Mapping[str, steps.Vec3 | None]) -> None:
+        for name, phase in self.phase.items():
+            if phase != "landing":
+                continue
+            p = positions.get(name)
+            down = p is not None and p[2] < steps.LANDED_Z_M
+            if down or now > self._land_by_ns.get(name, 0):
+                self.phase[name] = "landed"
+                how = "down" if down else "landing time over (not seen down by the mocap)"
+                self.log.event("drone.landed", f"{name}: {how}", name,
+                               "info" if down else "warning")
+
+    # --- helpers ---------------------------------------------------------------------------
+
+    def _record_telemetry(self, now: int, telemetry: Mapping[str, Telemetry]) -> None:
+        period = round(1e9 / self.fleet.radio.telemetry_rate_hz)
+        if now - self._last_telemetry_ns < period:
+            return
+        self._last_telemetry_ns = now
+        for name, t in telemetry.items():
+            self.recorder.telemetry(now, name, {
+                "battery_v": t.battery_v, "link_quality": t.link_quality_pct,
+                "latency_ms": t.latency_ms, "link_age_s": t.link_age_s,
+                "connected": t.connected, "supervisor_info": t.supervisor_info,
+                "estimate_m": list(t.estimate_m) if t.estimate_m is not None else None,
+                "phase": self.phase.get(name, "idle")})
+
+    def _wait(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        end = self.clock.now_ns() + round(timeout_s * 1e9)
+        while not done():
+            if self.clock.now_ns() > end:
+                return False
+            self._sleep(POLL_S)
+        return True
+
+    def _sleep(self, seconds: float) -> None:
+        self.clock.sleep_until(self.clock.now_ns() + round(seconds * 1e9))
+
+
+def _at_altitude(position: steps.Vec3 | None, altitude_m: float) -> bool:
+    return position is not None and abs(position[2] - altitude_m) <= steps.AT_ALTITUDE_M

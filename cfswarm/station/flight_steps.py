@@ -1,0 +1,99 @@
+"""Pure pieces of the flight loop: observations, setpoint frames, mission length, phases.
+
+No threads, no I/O, no clock reads: what :mod:`cfswarm.station.flight` needs to turn what it
+read (telemetry, mocap, controller outcomes) into the safety supervisor's observations and the
+radio's setpoints. Arena frame, metres, seconds, radians unless a name says otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from cfswarm.station.controllers import ControllerStatus as PoolStatus
+from cfswarm.station.safety import ControllerStatus, DroneObservation, Phase
+from cfswarm.station.telemetry import Telemetry
+
+Vec2 = tuple[float, float]
+Vec3 = tuple[float, float, float]
+
+EXIT_OK = 0
+EXIT_NOT_LANDED = 1
+"""The mission ran, but a drone was emergency-stopped or did not come down."""
+EXIT_PREFLIGHT = 5
+"""Preflight refused to take off (nothing flew)."""
+EXIT_INTERRUPTED = 130
+"""Ctrl-C before takeoff (nothing flew)."""
+
+LANDED_Z_M = 0.08
+"""A drone whose mocap altitude is below this counts as down."""
+AT_ALTITUDE_M = 0.10
+"""Takeoff is done when every drone is within this of its altitude."""
+
+_POOL_TO_SAFETY: dict[PoolStatus, ControllerStatus] = {
+    PoolStatus.OK: "ok", PoolStatus.HELD: "ok", PoolStatus.LATE: "late",
+    PoolStatus.FAILED: "late", PoolStatus.RESTARTING: "restarting", PoolStatus.DEAD: "dead"}
+
+
+def safety_status(status: PoolStatus) -> ControllerStatus:
+    """The supervisor's view of a controller outcome (a failed step is held like a late one)."""
+    return _POOL_TO_SAFETY[status]
+
+
+def mission_length_s(duration_s: float | None, mock: bool, default_s: float) -> float:
+    """``--duration``, else the fleet's ``sim.duration_s`` under ``--mock``, else until stopped."""
+    if duration_s is not None:
+        return duration_s
+    return default_s if mock else math.inf
+
+
+def yaw_from_quaternion(q_xyzw: Sequence[float]) -> float:
+    """Yaw (rad, counter-clockwise about +z) of an arena-frame quaternion; 0 if not finite."""
+    x, y, z, w = (float(v) for v in q_xyzw)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return yaw if math.isfinite(yaw) else 0.0
+
+
+def to_body(velocity_m_s: Vec2, yaw_rad: float) -> Vec2:
+    """An arena-frame velocity in the body frame of a drone at ``yaw_rad`` (cflib's hover
+    setpoint takes body-frame vx, vy)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    vx, vy = velocity_m_s
+    return (c * vx + s * vy, -s * vx + c * vy)
+
+
+def finite3(values: Sequence[float]) -> Vec3 | None:
+    """``values`` as a 3-tuple, or None if any is NaN (not tracked)."""
+    out = (float(values[0]), float(values[1]), float(values[2]))
+    return out if all(math.isfinite(v) for v in out) else None
+
+
+def observation(phase: Phase, telemetry: Telemetry | None, mocap_m: Vec3 | None,
+                pose_age_s: float | None, controller: ControllerStatus) -> DroneObservation:
+    """One drone's :class:`DroneObservation` from what the station holds of it."""
+    if telemetry is None:
+        return DroneObservation(phase=phase, mocap_position_m=mocap_m, pose_age_s=pose_age_s,
+                                link_alive=False, link_age_s=math.inf, controller=controller)
+    link_age = telemetry.link_age_s if telemetry.link_age_s is not None else math.inf
+    return DroneObservation(phase=phase, battery_v=telemetry.battery_v,
+                            mocap_position_m=mocap_m, pose_age_s=pose_age_s,
+                            estimate_position_m=telemetry.estimate_m,
+                            link_alive=telemetry.connected, link_age_s=link_age,
+                            controller=controller)
+
+
+def takeoff_duration_s(altitude_m: float) -> float:
+    """High-level takeoff time to ``altitude_m``: about 0.4 m/s, at least 1 s."""
+    return max(1.0, altitude_m / 0.4)
+
+
+def land_duration_s(altitude_m: float, fast: bool = False) -> float:
+    """High-level landing time from ``altitude_m``: about 0.3 m/s (0.6 m/s ``fast``)."""
+    return max(0.8 if fast else 1.5, altitude_m / (0.6 if fast else 0.3))
+
+
+def estimate_gap_m(telemetry: Telemetry | None, mocap_m: Vec3 | None) -> float:
+    """|estimate − mocap| (m); infinite when either is unknown."""
+    if telemetry is None or telemetry.estimate_m is None or mocap_m is None:
+        return math.inf
+    return math.dist(telemetry.estimate_m, mocap_m)

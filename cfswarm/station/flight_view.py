@@ -1,0 +1,95 @@
+"""What ``cfswarm fly`` shows while it flies: the rich live view on a terminal, lines otherwise.
+
+On a terminal (and without ``--no-live``) a :class:`rich.live.Live` redraws
+:func:`~cfswarm.station.live_view.render` about 4 times a second. Otherwise (a pipe, a log file)
+each phase change and each warning is one printed line, so logs stay readable.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections import deque
+from collections.abc import Callable, Mapping
+
+from rich.console import Console, RenderableType
+from rich.live import Live
+
+from cfswarm.config.fleet import FleetConfig
+from cfswarm.station.bridge import PoseBridge
+from cfswarm.station.controllers import StepResult
+from cfswarm.station.live_view import DroneStatus, FlightSnapshot, Thresholds, render
+from cfswarm.station.telemetry import Telemetry
+
+_REFRESH_NS = 250_000_000
+_WARNINGS = 6
+_KEYS = "Ctrl-C: all land · Ctrl-C again: emergency stop"
+
+
+class FlightView:
+    """The operator's view of one flight (see the module docstring)."""
+
+    def __init__(self, fleet: FleetConfig, live: bool, mock: bool,
+                 out: Callable[[str], None]) -> None:
+        self._fleet = fleet
+        self._mock = mock
+        self._out = out
+        self._phase = "connect"
+        self._warnings: deque[str] = deque(maxlen=_WARNINGS)
+        self._next_ns = 0
+        self.mission_length_s: float | None = None
+        b = fleet.safety.battery
+        self._thresholds = Thresholds(battery_warning_v=b.warning_v,
+                                      battery_critical_v=b.critical_v,
+                                      mocap_timeout_s=fleet.safety.mocap_timeout_s)
+        self._live: Live | None = None
+        if live and sys.stdout.isatty():
+            self._live = Live(console=Console(), refresh_per_second=4, transient=False)
+            self._live.start()
+
+    def event(self, kind: str, message: str, level: str) -> None:
+        """An event of the flight: a phase change sets the header, a warning is listed."""
+        if kind.startswith("phase."):
+            self._phase = kind.removeprefix("phase.")
+        if level in ("warning", "error"):
+            self._warnings.append(message)
+        if self._live is None and (kind.startswith("phase.") or level in ("warning", "error")):
+            self._out(f"{kind}: {message}")
+
+    def table(self, renderable: RenderableType) -> None:
+        """A table to show once (the preflight refusal)."""
+        console = self._live.console if self._live is not None else Console(file=sys.stdout)
+        console.print(renderable)
+
+    def update(self, now_ns: int, mission_s: float, phases: Mapping[str, str],
+               telemetry: Mapping[str, Telemetry], bridge: PoseBridge,
+               result: StepResult | None) -> None:
+        """Redraw (at most every 250 ms; nothing without a terminal)."""
+        if self._live is None or now_ns < self._next_ns:
+            return
+        self._next_ns = now_ns + _REFRESH_NS
+        drones = []
+        for name, phase in phases.items():
+            t = telemetry.get(name)
+            step = None if result is None else next(
+                (d for d in result.drones if d.drone == name), None)
+            sp = None if step is None else step.setpoint
+            quality = None if t is None or t.link_quality_pct is None else t.link_quality_pct / 100
+            drones.append(DroneStatus(
+                name=name, phase=phase, battery_v=None if t is None else t.battery_v,
+                link_quality=quality, pose_age_s=bridge.pose_age_s(name, now_ns),
+                local_value=None if sp is None else sp.own_value,
+                speed_m_s=None if sp is None else math.hypot(*sp.velocity_m_s),
+                note="" if step is None or step.status.value == "ok" else step.status.value))
+        length = self.mission_length_s
+        snapshot = FlightSnapshot(fleet=self._fleet.name, phase=self._phase, mission_s=mission_s,
+                                  mission_length_s=length if length and math.isfinite(length)
+                                  else None,
+                                  mocap_rate_hz=bridge.mocap_rate_hz(), drones=drones,
+                                  warnings=tuple(self._warnings), mock=self._mock, keys=_KEYS)
+        self._live.update(render(snapshot, self._thresholds))
+
+    def close(self) -> None:
+        if self._live is not None:
+            self._live.stop()
+            self._live = None

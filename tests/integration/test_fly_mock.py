@@ -1,0 +1,356 @@
+"""``cfswarm fly --mock`` end to end: the whole station against the emulated drones, real time.
+
+cflib runs in real time, so every flight here does too: three drones, a mission of a few
+seconds, faults one second in. Each test bounds its waits, checks the recording, and that no
+thread of ours or cflib's and no controller process outlives it (cflib's per-dongle
+"Shared Radio" thread lives as long as the process, by cflib's design).
+"""
+
+from __future__ import annotations
+
+import functools
+import multiprocessing
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cfswarm.cli
+from cfswarm.cli import main
+from cfswarm.commands import fly as fly_command
+from cfswarm.config import FleetConfig, load_fleet
+from cfswarm.record import open_recording
+from cfswarm.station.flight import Flight, FlightOptions, FlightOutcome
+
+ROOT = Path(__file__).resolve().parents[2]
+DRONES = ("cf00", "cf01", "cf02")
+MISSION_S = 4.0
+FAULT_AT_S = 1.0
+
+
+def _other_threads() -> set[threading.Thread]:
+    return {t for t in threading.enumerate()
+            if t is not threading.main_thread() and t.name != "Shared Radio"}
+
+
+@pytest.fixture(autouse=True)
+def clean(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
+    """``fly`` registered, and nothing left running afterwards (threads, child processes)."""
+    if "cfswarm.commands.fly" not in cfswarm.cli.COMMAND_MODULES:
+        monkeypatch.setattr(cfswarm.cli, "COMMAND_MODULES",
+                            (*cfswarm.cli.COMMAND_MODULES, "cfswarm.commands.fly"))
+    before = _other_threads()
+    yield
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and (_other_threads() - before
+                                           or multiprocessing.active_children()):
+        time.sleep(0.02)
+    left = _other_threads() - before
+    assert not left, f"threads left running: {sorted(t.name for t in left)}"
+    assert not multiprocessing.active_children()
+
+
+@pytest.fixture(scope="module")
+def toc(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One TOC cache for the module: the first connection downloads, the others hit it."""
+    return tmp_path_factory.mktemp("toc")
+
+
+def write_fleet(folder: Path, starts: Sequence[tuple[float, float]] = ((-1.0, -0.8),
+                                                                         (-1.0, 0.2),
+                                                                         (-0.2, 0.8))) -> Path:
+    np.save(folder / "heat.npy", np.tile(np.linspace(0.0, 255.0, 65), (40, 1)))
+    lines = ["fileversion: 1", "name: fly-test",
+             "arena: {x_m: [-3.25, 3.25], y_m: [-2.0, 2.0]}",
+             "field: {path: heat.npy}",
+             "mocap: {type: mock}",
+             "radio: {extpos_rate_hz: 20, telemetry_rate_hz: 10, connect_timeout_s: 8}",
+             "recording: {folder: flights}",
+             "defaults: {altitude_m: 0.5}",
+             "drones:"]
+    lines += [f"  - {{name: cf{i:02d}, uri: 'radio://0/80/2M/E7E7E7E7{i + 1:02X}', "
+              f"start_m: [{x}, {y}]}}" for i, (x, y) in enumerate(starts)]
+    path = folder / "fleet.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def fly(tmp_path: Path, toc: Path, *faults: str, duration_s: float = MISSION_S
+        ) -> tuple[FleetConfig, FlightOutcome]:
+    fleet = load_fleet(write_fleet(tmp_path))
+    options = FlightOptions(mock=True, duration_s=duration_s, faults=faults, live=False,
+                            record_path=tmp_path / "flight.mcap", cache_dir=toc)
+    return fleet, Flight(fleet, options, out=lambda _line: None).run()
+
+
+def times_of(outcome: FlightOutcome, kind: str, drone: str | None = None) -> list[float]:
+    """Seconds since the first event at which ``kind`` (of ``drone``) happened."""
+    t0 = outcome.events[0][0]
+    return [(t - t0) / 1e9 for t, k, d, _ in outcome.events
+            if k == kind and (drone is None or d == drone)]
+
+
+def recorded_events(path: Path) -> list[tuple[str, str | None]]:
+    recording = open_recording(path)
+    return [(e.value.kind, e.value.drone) for e in recording.events()]
+
+
+def others_flew_the_whole_mission(outcome: FlightOutcome, faulty: str,
+                                  min_rate_hz: float = 0.8 * 20.0) -> None:
+    """The other drones landed only in the final landing, and were sent setpoints all along."""
+    final = times_of(outcome, "phase.land")[0]
+    for name in DRONES:
+        if name == faulty:
+            continue
+        assert all(t >= final for t in times_of(outcome, "drone.landed", name)), name
+        assert outcome.setpoint_rate_hz[name] > min_rate_hz, outcome.setpoint_rate_hz
+
+
+# -- (1) end to end ------------------------------------------------------------------------------
+
+def test_every_drone_takes_off_flies_the_method_and_lands(tmp_path: Path, toc: Path) -> None:
+    start = time.monotonic()
+    _fleet, outcome = fly(tmp_path, toc)
+    wall_s = time.monotonic() - start
+    assert outcome.exit_code == 0, outcome.events
+    assert outcome.took_off == DRONES
+    assert outcome.phases == {name: "landed" for name in DRONES}
+    assert outcome.mission_s == pytest.approx(MISSION_S, abs=0.2)
+    assert wall_s < MISSION_S + 20.0
+    phases = [k for k in outcome.kinds() if k.startswith("phase.")]
+    assert phases == ["phase.connect", "phase.preflight", "phase.arm", "phase.takeoff",
+                      "phase.mission", "phase.land", "phase.disarm", "phase.close"]
+    for rate in outcome.setpoint_rate_hz.values():  # 20 Hz control
+        assert 16.0 < rate < 22.0
+    world = outcome.world
+    assert world is not None
+    assert world.violations() == {uri: () for uri in world.uris}
+    for uri in world.uris:
+        report = world.drone(uri)
+        names = [c.name for c in report.commands]
+        assert {"takeoff", "hover", "land"} <= set(names)
+        assert report.position_m[2] < 0.08
+
+    recording = open_recording(tmp_path / "flight.mcap")
+    kinds = [e.value.kind for e in recording.events()]
+    for phase in phases:
+        assert phase in kinds
+    assert "preflight.passed" in kinds and "flight.done" in kinds
+    for name in DRONES:
+        setpoints = list(recording.setpoints(name))
+        assert len(setpoints) > 0.8 * 20 * MISSION_S
+        velocities = {sp.value.velocity_m_s for sp in setpoints}
+        assert len(velocities) > 10  # the method moves them: the setpoints vary
+        assert len(list(recording.local_views(name))) > 0.8 * 20 * MISSION_S
+        telemetry = list(recording.telemetry(name))
+        assert len(telemetry) > 10 and telemetry[-1].value["battery_v"] > 3.0
+        assert recording.count(f"/{name}/pose") > 50
+
+
+# -- (2) faults ----------------------------------------------------------------------------------
+
+def test_a_battery_below_critical_lands_that_drone_now(tmp_path: Path, toc: Path) -> None:
+    _fleet, outcome = fly(tmp_path, toc, f"cf01:battery=3.2V@{FAULT_AT_S}s")
+    fault = times_of(outcome, "fault.battery", "cf01")[0]
+    critical = times_of(outcome, "safety.battery.critical", "cf01")[0]
+    assert 0.0 <= critical - fault < 0.5  # the next telemetry sample, at 10 Hz
+    assert times_of(outcome, "drone.landed", "cf01")[0] - critical < 2.5
+    others_flew_the_whole_mission(outcome, "cf01")
+    assert outcome.exit_code == 0 and outcome.phases["cf01"] == "landed"
+    events = recorded_events(tmp_path / "flight.mcap")
+    assert ("fault.battery", "cf01") in events and ("safety.battery.critical", "cf01") in events
+
+
+def test_mocap_loss_beyond_the_timeout_lands_the_drone(tmp_path: Path, toc: Path) -> None:
+    # 0.6 s: past the 0.25 s timeout, short of the 1 s after which it would be stopped instead
+    _fleet, outcome = fly(tmp_path, toc, f"cf00:mocap-loss@{FAULT_AT_S}s+0.6s")
+    fault = times_of(outcome, "fault.mocap-loss", "cf00")[0]
+    lost = times_of(outcome, "safety.mocap.lost", "cf00")[0]
+    assert 0.25 <= lost - fault < 0.25 + 0.3  # the timeout, plus a control step and a frame
+    assert "safety.mocap.lost_long" not in outcome.kinds("cf00")
+    assert outcome.phases["cf00"] == "landed" and outcome.exit_code == 0
+    others_flew_the_whole_mission(outcome, "cf00")
+    assert ("safety.mocap.lost", "cf00") in recorded_events(tmp_path / "flight.mcap")
+
+
+def test_a_controller_that_crashes_twice_is_dead_and_its_drone_lands(
+        tmp_path: Path, toc: Path) -> None:
+    _fleet, outcome = fly(tmp_path, toc, f"cf02:controller-crash@{FAULT_AT_S}s",
+                          f"cf02:controller-crash@{FAULT_AT_S + 1.5}s")
+    kinds = outcome.kinds("cf02")
+    assert kinds.index("safety.controller.restart") < kinds.index("safety.controller.dead")
+    second = times_of(outcome, "fault.controller-crash", "cf02")[1]
+    dead = times_of(outcome, "safety.controller.dead", "cf02")[0]
+    assert 0.0 <= dead - second < 0.5
+    assert outcome.phases["cf02"] == "landed" and outcome.exit_code == 0
+    others_flew_the_whole_mission(outcome, "cf02")
+    events = recorded_events(tmp_path / "flight.mcap")
+    assert ("safety.controller.dead", "cf02") in events
+
+
+def test_link_loss_is_recorded_and_the_others_go_on(tmp_path: Path, toc: Path) -> None:
+    _fleet, outcome = fly(tmp_path, toc, f"cf01:link-loss@{FAULT_AT_S}s+1s")
+    fault = times_of(outcome, "fault.link-loss", "cf01")[0]
+    lost = times_of(outcome, "safety.link.lost", "cf01")[0]
+    # the 0.5 s link timeout counts from the last packet, just before the fault
+    assert 0.4 <= lost - fault < 1.0
+    assert outcome.phases["cf01"] in ("landed", "stopped")
+    # the lost link shares the others' dongle: cflib's retries to it cost them setpoints
+    others_flew_the_whole_mission(outcome, "cf01", min_rate_hz=0.6 * 20.0)
+    assert ("safety.link.lost", "cf01") in recorded_events(tmp_path / "flight.mcap")
+
+
+def test_a_drone_that_powers_off_is_stopped_and_the_others_land(
+        tmp_path: Path, toc: Path) -> None:
+    _fleet, outcome = fly(tmp_path, toc, f"cf00:power-off@{FAULT_AT_S}s")
+    fault = times_of(outcome, "fault.power-off", "cf00")[0]
+    reactions = [t for k in ("safety.link.lost", "safety.estimate.diverged",
+                             "safety.mocap.lost_long")
+                 for t in times_of(outcome, k, "cf00")]
+    assert reactions and 0.0 <= min(reactions) - fault < 1.0
+    assert outcome.phases["cf00"] in ("stopped", "landed")
+    assert all(outcome.phases[n] == "landed" for n in ("cf01", "cf02"))
+    # cflib retries the silent drone on the shared dongle until it declares the link lost
+    others_flew_the_whole_mission(outcome, "cf00", min_rate_hz=0.6 * 20.0)
+    assert ("fault.power-off", "cf00") in recorded_events(tmp_path / "flight.mcap")
+
+
+# -- (3) preflight, (4) a silent drone, through the command --------------------------------------
+
+def test_preflight_refuses_flat_batteries_and_nothing_flies(
+        tmp_path: Path, toc: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # the emulated batteries start nearly empty: resting voltage below the 3.5 V takeoff minimum
+    monkeypatch.setattr(fly_command, "FlightOptions",
+                        functools.partial(FlightOptions, mock_options={"battery_start_soc": 0.02}))
+    fleet = write_fleet(tmp_path)
+    status = main(["fly", str(fleet), "--mock", "--duration", "3", "--no-live",
+                   "--record", str(tmp_path / "refused.mcap"), "--toc-cache", str(toc)])
+    out, err = capsys.readouterr()
+    assert status == 5
+    assert "Preflight" in out and "refused" in out  # the table
+    lines = err.splitlines()
+    assert lines[0] == ("cfswarm fly: preflight refused takeoff: 3 of 3 drones not ready "
+                        "(cf00, cf01, cf02)")
+    assert re.fullmatch(r"  cf00: battery \d\.\d\d V below the takeoff minimum 3\.50 V",
+                        lines[1]), lines
+    assert "Traceback" not in err
+    events = recorded_events(tmp_path / "refused.mcap")
+    assert ("preflight.refused", "cf00") in events
+    assert not any(kind in ("phase.takeoff", "phase.arm") for kind, _ in events)
+
+
+def test_a_drone_that_does_not_answer_with_require_all_is_one_line_exit_4(
+        tmp_path: Path, toc: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fleet = write_fleet(tmp_path)
+    status = main(["fly", str(fleet), "--mock", "--mock-off", "cf01", "--require", "all",
+                   "--duration", "3", "--no-live", "--record", str(tmp_path / "no.mcap"),
+                   "--toc-cache", str(toc)])
+    _out, err = capsys.readouterr()
+    assert status == 4
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, lines
+    assert "cf01 (radio://0/80/2M/E7E7E7E702)" in lines[0] and "require: all" in lines[0]
+
+
+def test_faults_without_mock_and_bad_specs_are_usage_errors(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fleet = write_fleet(tmp_path)
+    assert main(["fly", str(fleet), "--mock", "--faults", "cf09:power-off@1s"]) == 2
+    assert "cf09" in capsys.readouterr().err
+    assert main(["fly", str(fleet), "--faults", "cf00:power-off@1s"]) == 2
+    assert "--faults needs --mock" in capsys.readouterr().err
+    assert main(["fly", str(fleet), "--mock", "--require", "most"]) == 2
+    assert "expected all, any or a count" in capsys.readouterr().err
+
+
+# -- Ctrl-C ----------------------------------------------------------------------------------------
+
+RUNNER = """\
+import sys
+import cfswarm.cli as cli
+
+if __name__ == "__main__":
+    sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def test_ctrl_c_lands_everyone_and_closes_cleanly(tmp_path: Path, toc: Path) -> None:
+    fleet = write_fleet(tmp_path)
+    runner = tmp_path / "run_cfswarm.py"
+    runner.write_text(RUNNER)
+    record = tmp_path / "sigint.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, str(runner), "fly", str(fleet), "--mock", "--duration", "60",
+         "--no-live", "--record", str(record), "--toc-cache", str(toc)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    lines: list[str] = []
+    try:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + 40.0
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()  # the run prints a line per phase: never silent long
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith("phase.mission"):
+                break
+        assert lines and lines[-1].startswith("phase.mission"), lines
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30.0)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=5.0)
+    text = "".join(lines) + out
+    assert proc.returncode == 0, (text, err)
+    assert "safety.operator.stop" in text and "phase.land: landing 3 drones" in text
+    assert "Traceback" not in err
+    events = recorded_events(record)
+    assert ("safety.operator.stop", None) in events and ("flight.done", None) in events
+    assert [k for k, _ in events].count("drone.landed") == 3
+
+
+def test_a_second_operator_stop_is_an_emergency_stop(tmp_path: Path, toc: Path) -> None:
+    fleet = load_fleet(write_fleet(tmp_path))
+    flight = Flight(fleet, FlightOptions(mock=True, duration_s=30.0, live=False,
+                                         record_path=tmp_path / "estop.mcap", cache_dir=toc),
+                    out=lambda _line: None)
+    stopper_done = threading.Event()
+
+    def stopper() -> None:
+        try:
+            deadline = time.monotonic() + 40.0
+            while time.monotonic() < deadline and "phase.mission" not in flight.outcome.kinds():
+                time.sleep(0.05)
+            flight.operator_stop()
+            time.sleep(0.3)  # the landing has begun
+            flight.operator_stop()
+        finally:
+            stopper_done.set()
+
+    thread = threading.Thread(target=stopper, name="test-stopper")
+    thread.start()
+    try:
+        outcome = flight.run()
+    finally:
+        thread.join(timeout=45.0)
+    assert stopper_done.is_set()
+    assert outcome.exit_code == 1
+    kinds = outcome.kinds()
+    assert kinds.index("safety.operator.stop") < kinds.index("safety.operator.estop")
+    assert outcome.phases == {name: "stopped" for name in DRONES}
+    world = outcome.world
+    assert world is not None
+    for uri in world.uris:  # each emulated drone decoded the supervisor's emergency stop
+        assert "emergency_stop" in [c.name for c in world.drone(uri).commands]
+    assert ("safety.operator.estop", None) in recorded_events(tmp_path / "estop.mcap")

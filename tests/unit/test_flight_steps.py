@@ -1,0 +1,148 @@
+"""The pure parts of the flight loop: frames, mission length, observations, fault dispatch."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import pytest
+
+from cfswarm.mock import faults
+from cfswarm.station import flight_steps as steps
+from cfswarm.station.controllers import ControllerStatus
+from cfswarm.station.fault_plan import FaultPlan
+from cfswarm.station.flight_faults import FaultInjector
+from cfswarm.station.telemetry import Telemetry
+
+
+def _telemetry(**kw: object) -> Telemetry:
+    base: dict[str, object] = dict(
+        drone="cf1", uri="radio://0/80/2M/E7E7E7E701", connected=True, battery_v=3.9,
+        battery_state=0, battery_age_s=0.1, estimate_m=(1.0, 2.0, 0.5), estimate_age_s=0.1,
+        supervisor_info=None, supervisor_age_s=None, latency_ms=None, latency_age_s=None,
+        link_quality_pct=100.0, link_quality_age_s=0.1, link_age_s=0.02, lost_count=0,
+        last_lost_reason=None, reconnect_attempts=0, reconnects=0)
+    base.update(kw)
+    return Telemetry(**base)  # type: ignore[arg-type]
+
+
+def test_to_body_rotates_by_minus_yaw() -> None:
+    assert steps.to_body((0.1, 0.0), 0.0) == pytest.approx((0.1, 0.0))
+    # facing +y: an arena +x velocity is to the drone's right (body −y)
+    assert steps.to_body((0.1, 0.0), math.pi / 2) == pytest.approx((0.0, -0.1))
+    assert steps.to_body((0.0, 0.2), math.pi / 2) == pytest.approx((0.2, 0.0))
+
+
+def test_yaw_from_quaternion_and_non_finite() -> None:
+    half = math.radians(30.0) / 2
+    assert steps.yaw_from_quaternion((0.0, 0.0, math.sin(half), math.cos(half))) == \
+        pytest.approx(math.radians(30.0))
+    assert steps.yaw_from_quaternion((math.nan,) * 4) == 0.0
+
+
+def test_mission_length_duration_then_mock_default_then_until_stopped() -> None:
+    assert steps.mission_length_s(5.0, True, 270.0) == 5.0
+    assert steps.mission_length_s(None, True, 270.0) == 270.0
+    assert steps.mission_length_s(None, False, 270.0) == math.inf
+
+
+def test_controller_outcomes_map_to_the_supervisor_statuses() -> None:
+    assert steps.safety_status(ControllerStatus.FAILED) == "late"
+    assert steps.safety_status(ControllerStatus.HELD) == "ok"
+    assert steps.safety_status(ControllerStatus.DEAD) == "dead"
+    assert steps.safety_status(ControllerStatus.RESTARTING) == "restarting"
+
+
+def test_observation_from_telemetry_and_without_it() -> None:
+    obs = steps.observation("flying", _telemetry(), (1.0, 2.0, 0.5), 0.01, "ok")
+    assert obs.battery_v == 3.9 and obs.estimate_position_m == (1.0, 2.0, 0.5)
+    assert obs.link_alive and obs.link_age_s == pytest.approx(0.02)
+    silent = steps.observation("flying", _telemetry(link_age_s=None, connected=False), None,
+                               None, "late")
+    assert not silent.link_alive and silent.link_age_s == math.inf
+    assert silent.controller == "late"
+    none = steps.observation("landing", None, None, None, "ok")
+    assert not none.link_alive and none.battery_v is None
+
+
+def test_finite3_and_estimate_gap() -> None:
+    assert steps.finite3([1.0, math.nan, 0.0]) is None
+    assert steps.finite3([1.0, 2.0, 3.0]) == (1.0, 2.0, 3.0)
+    assert steps.estimate_gap_m(_telemetry(), (1.0, 2.0, 0.8)) == pytest.approx(0.3)
+    assert steps.estimate_gap_m(_telemetry(estimate_m=None), (0.0, 0.0, 0.0)) == math.inf
+
+
+def test_takeoff_and_landing_times_have_floors() -> None:
+    assert steps.takeoff_duration_s(0.2) == 1.0
+    assert steps.takeoff_duration_s(0.8) == pytest.approx(2.0)
+    assert steps.land_duration_s(0.6) == pytest.approx(2.0)
+    assert steps.land_duration_s(0.6, fast=True) == pytest.approx(1.0)
+
+
+# -- fault dispatch (fakes record what the injector asked for) -------------------------------
+
+@dataclass
+class _Report:
+    battery_v: float
+
+
+@dataclass
+class _World:
+    injected: list[tuple[str, object]] = field(default_factory=list)
+
+    def inject(self, uri: str, fault: object) -> None:
+        self.injected.append((uri, fault))
+
+    def drone(self, _uri: str) -> _Report:
+        return _Report(battery_v=3.9)
+
+
+@dataclass
+class _Source:
+    hidden: list[tuple[str, int, int | None]] = field(default_factory=list)
+
+    def hide(self, body: str, from_ns: int, until_ns: int | None = None) -> None:
+        self.hidden.append((body, from_ns, until_ns))
+
+
+@dataclass
+class _Pool:
+    calls: list[tuple[str, str, float | None]] = field(default_factory=list)
+
+    def crash(self, drone: str) -> None:
+        self.calls.append(("crash", drone, None))
+
+    def hang(self, drone: str, seconds: float = math.inf) -> None:
+        self.calls.append(("hang", drone, seconds))
+
+
+@dataclass(frozen=True)
+class _Drone:
+    name: str
+    uri: str
+    rigid_body: str
+
+
+def test_each_fault_kind_goes_to_its_one_place() -> None:
+    drones = {n: _Drone(n, f"radio://0/80/2M/E7E7E7E70{i}", f"body-{n}")
+              for i, n in enumerate(("cf1", "cf2"))}
+    world, source, pool = _World(), _Source(), _Pool()
+    injector = FaultInjector(world, drones, source, pool)  # type: ignore[arg-type]
+    plan = FaultPlan.parse(["cf1:battery=3.3V@0s,cf2:mocap-loss@0s+2s,cf1:controller-crash@0s",
+                            "cf2:controller-hang@0s+1.5s,cf1:link-loss@0s+3s,cf2:power-off@0s",
+                            "cf1:packet-loss=0.25@0s,cf2:tumble@0s,cf3:power-off@0s"],
+                           ["cf1", "cf2", "cf3"])
+    lines = [injector.apply(event, 1_000) for event in plan.due(0.0)]
+    assert len(lines) == 9
+    uri1, uri2 = drones["cf1"].uri, drones["cf2"].uri
+    assert world.injected[0][0] == uri1
+    sag = world.injected[0][1]
+    assert isinstance(sag, faults.BatterySag) and sag.volts == pytest.approx(0.6)
+    assert (uri1, faults.LinkLoss(3.0)) in world.injected
+    assert (uri2, faults.PowerOff()) in world.injected
+    assert (uri1, faults.PacketLoss(0.25)) in world.injected
+    assert (uri2, faults.Tumble()) in world.injected
+    assert source.hidden == [("body-cf2", 1_000, 1_000 + 2_000_000_000)]
+    assert pool.calls == [("crash", "cf1", None), ("hang", "cf2", 1.5)]
+    assert "cf3" in lines[-1] and "skipped" in lines[-1]
+    assert lines[0].startswith("cf1: battery = 3.3")
