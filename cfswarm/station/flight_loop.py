@@ -57,6 +57,10 @@ def yaws_of(bridge: PoseBridge) -> dict[str, float]:
     return {name: steps.yaw_from_quaternion(q[i]) for i, name in enumerate(bridge.drones)}
 
 
+WARM_UP_STEPS = 10
+"""Control steps at the start of a mission with a longer controller deadline."""
+
+
 class FlightLoop:
     """Flies ``fleet`` (the drones that answered) from the ground and back (module docstring).
 
@@ -89,6 +93,7 @@ class FlightLoop:
         self._last_telemetry_ns = 0
         self.mission_s = 0.0
         self.took_off: tuple[str, ...] = ()
+        self._control_steps = 0
 
     # --- the phases ------------------------------------------------------------------------
 
@@ -189,7 +194,13 @@ class FlightLoop:
         if update is not None and update.views is not None:
             views = {name: update.views[i] for i, name in enumerate(self.bridge.drones)
                      if name in flying}
-        result = self.pool.step(views, now)
+        # The controllers' first steps run cold (each child's first view after takeoff's idle
+        # seconds costs several times a warm one): give them most of the period to answer,
+        # rather than report every drone late at the start of every mission.
+        self._control_steps += 1
+        warm_up = self._control_steps <= WARM_UP_STEPS
+        result = self.pool.step(views, now, deadline_s=(0.9 / self.fleet.controller.rate_hz
+                                                        if warm_up else None))
         holds = self._monitor(result)
         flying = [n for n, p in self.phase.items() if p == "flying"]
         positions = positions_of(self.bridge)
