@@ -24,7 +24,8 @@ field:
   # value_range: [0, 255]   # normalise by this range instead of the data's min and max
 
 # Where poses come from. type: qualisys | vicon | optitrack | vrpn | mock | replay.
-# (The coming mock flight, `cfswarm fly fleet.yaml --mock`, will replace it with simulated mocap.)
+# `cfswarm mocap probe fleet.yaml` shows what this system sees. A dry run
+# (`cfswarm fly fleet.yaml --mock`) replaces it with the mock world's poses.
 mocap:
   type: qualisys
   host: 192.168.1.20    # the mocap server; needed by qualisys, vicon, optitrack and vrpn
