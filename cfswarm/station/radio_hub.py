@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import cflib.crtp
 from cflib.crazyflie import Crazyflie
 
 from cfswarm.clock import Clock
@@ -274,6 +275,8 @@ class RadioHubs:
         if self._connected or self._closed:
             raise RadioError("radio: the links were already connected once; make new hubs")
         self._connected = True
+        if not any(c.__name__ == "RadioDriver" for c in cflib.crtp.CLASSES):
+            cflib.crtp.init_drivers()  # cflib's radio, udp, … drivers (the mock's are in already)
         links = [link for hub in self.hubs.values() for link in hub.links.values()]
         report = connect_all(links, self._connect_timeout_s)
         if len(report.answered) < needed:

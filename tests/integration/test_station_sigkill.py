@@ -1,0 +1,132 @@
+"""The ground station dies mid-flight: the drones' own watchdog stops every one of them.
+
+Real protocols end to end, across processes: this test process holds the emulated drones (the
+mock radio, served on udp:// ports for cflib's UdpDriver, as ``cfswarm mock-server`` does) and a
+QTM RT test server streaming their true poses; ``cfswarm fly`` runs in a subprocess as in the lab
+(no ``--mock``: a udp:// fleet and a qualisys mocap on 127.0.0.1). Once the mission flies, the
+station is killed with SIGKILL: nothing of it can land the drones. The emulated firmware's
+commander watchdog (firmware ``supervisor.c``: levels out after 500 ms without a setpoint, stops
+the motors after 2 s) must then stop every drone within that bound, and the recording of the
+killed station must be recoverable.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cfswarm.clock import RealClock
+from cfswarm.config import parse_fleet
+from cfswarm.mock import mock_radio
+from cfswarm.mock.adapters.udp import UdpMockServer
+from cfswarm.mock.qtm_server import QtmServerOptions, serve_in_thread, truth_scenario
+from cfswarm.mock.vehicle import VehicleState
+from cfswarm.record import open_recording, recover
+
+DRONES = 3
+WATCHDOG_STOP_S = 2.0
+"""Firmware COMMANDER_WDT_TIMEOUT_SHUTDOWN: motors stop 2 s after the last setpoint."""
+MARGIN_S = 1.0
+BASE_PORT = 19950
+
+
+def fleet_text(field: str, qtm_port: int, folder: Path) -> str:
+    drones = "".join(
+        f"  - {{name: cf{i}, uri: 'udp://127.0.0.1:{BASE_PORT + i}', "
+        f"start_m: [{-1.0 + 1.0 * i}, 0.0]}}\n" for i in range(DRONES))
+    return ("fileversion: 1\n"
+            "name: sigkill\n"
+            "arena: {x_m: [-3.25, 3.25], y_m: [-2.0, 2.0]}\n"
+            f"field: {{path: {field}}}\n"
+            f"mocap: {{type: qualisys, host: 127.0.0.1, port: {qtm_port}}}\n"
+            f"recording: {{folder: {folder}}}\n"
+            "defaults: {altitude_m: 0.5}\n"
+            "drones:\n" + drones)
+
+
+def wait_for_line(proc: subprocess.Popen[str], prefix: str, timeout_s: float) -> list[str]:
+    """Lines of the station's stdout up to the first that starts with ``prefix``."""
+    assert proc.stdout is not None
+    lines: list[str] = []
+    found = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith(prefix):
+                found.set()
+                return
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    found.wait(timeout_s)
+    return lines
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_station_stops_every_drone_by_its_own_watchdog(tmp_path: Path) -> None:
+    np.save(tmp_path / "ramp.npy", np.tile(np.linspace(0.0, 255.0, 65), (40, 1)))
+    probe_fleet = parse_fleet(fleet_text("ramp.npy", 22223, tmp_path), tmp_path / "probe.yaml")
+    uris = [d.uri for d in probe_fleet.drones]
+    with mock_radio(probe_fleet, clock=RealClock(), dongles=0, arming_required=True) as world:
+        server = UdpMockServer(world.world, base_port=BASE_PORT)
+        server.start()
+        try:
+            def truth() -> dict[str, VehicleState]:
+                return {f"cf{i}": world.drone(uri).state for i, uri in enumerate(uris)}
+
+            with serve_in_thread([f"cf{i}" for i in range(DRONES)], truth_scenario(truth),
+                                 QtmServerOptions(rate_hz=100.0)) as qtm:
+                fleet_file = tmp_path / "fleet.yaml"
+                fleet_file.write_text(fleet_text("ramp.npy", qtm.port, tmp_path / "flights"))
+                record = tmp_path / "killed.mcap"
+                station = subprocess.Popen(
+                    [sys.executable, "-m", "cfswarm.cli", "fly", str(fleet_file), "--duration",
+                     "60", "--no-live", "--record", str(record), "--toc-cache",
+                     str(tmp_path / "toc")],
+                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                try:
+                    lines = wait_for_line(station, "phase.mission", timeout_s=60.0)
+                    if not (lines and lines[-1].startswith("phase.mission")):
+                        station.kill()
+                        _, err = station.communicate(timeout=5.0)
+                        raise AssertionError(f"the station did not reach the mission: {lines} "
+                                             f"{err}")
+                    flying = [world.drone(u).state for u in uris]
+                    assert all(s.motors_running and s.position_m[2] > 0.3 for s in flying), \
+                        [(s.supervisor_state, s.position_m) for s in flying]
+                    time.sleep(1.5)  # a little of the mission, and a flush of the recording
+                    station.send_signal(signal.SIGKILL)
+                    killed_at = time.monotonic()
+                    station.wait(timeout=5.0)
+                finally:
+                    if station.poll() is None:
+                        station.kill()
+                    station.communicate(timeout=5.0)
+                stopped_after: dict[str, float] = {}
+                deadline = killed_at + WATCHDOG_STOP_S + MARGIN_S
+                while time.monotonic() < deadline and len(stopped_after) < DRONES:
+                    for uri in uris:
+                        if uri not in stopped_after and not world.drone(uri).state.motors_running:
+                            stopped_after[uri] = time.monotonic() - killed_at
+                    threading.Event().wait(0.02)
+        finally:
+            server.stop()
+    assert set(stopped_after) == set(uris), f"still running after {WATCHDOG_STOP_S + MARGIN_S} s"
+    assert all(0.4 <= t <= WATCHDOG_STOP_S + MARGIN_S for t in stopped_after.values()), \
+        stopped_after
+    fixed = tmp_path / "recovered.mcap"
+    counts = recover(record, fixed)
+    assert not counts.complete and counts.messages > 0
+    recording = open_recording(fixed)
+    kinds = [e.value.kind for e in recording.events()]
+    assert "phase.mission" in kinds and math.isfinite(recording.end_ns)
