@@ -79,6 +79,11 @@ class DroneReport:
         return self.state.battery_v
 
     @property
+    def boot_count(self) -> int:
+        """How many times the drone has booted: 1, + 1 per reboot (cflib's ``PowerSwitch``)."""
+        return self.state.boot_count
+
+    @property
     def commands(self) -> tuple[Any, ...]:
         """The decoded command history (:class:`~cfswarm.mock.vehicle.CommandRecord`)."""
         return self.state.commands

@@ -13,6 +13,7 @@ import json
 import threading
 import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +22,12 @@ import pytest
 import yaml
 
 import cfswarm.cli
+import cfswarm.mock
 from cfswarm.cli import main
 from cfswarm.clock import RealClock
 from cfswarm.commands import _links
 from cfswarm.config import load_fleet
-from cfswarm.mock import faults, mock_radio
+from cfswarm.mock import MockRadio, faults, mock_radio
 from cfswarm.mock.adapters.crazyradio import ZERO_COST
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,6 +60,27 @@ def commands(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
 def cache(tmp_path_factory: pytest.TempPathFactory) -> str:
     """One TOC cache for the module: the first connection downloads, the others hit it."""
     return str(tmp_path_factory.mktemp("toc"))
+
+
+@pytest.fixture
+def mock_worlds(monkeypatch: pytest.MonkeyPatch) -> list[MockRadio]:
+    """The emulated fleets the commands' ``--mock`` builds, kept to look at afterwards."""
+    worlds: list[MockRadio] = []
+    real = cfswarm.mock.mock_radio
+
+    @contextmanager
+    def recording(*args: Any, **kwargs: Any) -> Iterator[MockRadio]:
+        with real(*args, **kwargs) as world:
+            worlds.append(world)
+            yield world
+
+    monkeypatch.setattr(cfswarm.mock, "mock_radio", recording)
+    return worlds
+
+
+def _boot_counts(world: MockRadio) -> dict[str, int]:
+    fleet = load_fleet(FLEET)
+    return {d.name: world.drone(d.uri).boot_count for d in fleet.drones}
 
 
 def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, list[str]]:
@@ -179,7 +202,7 @@ def test_status_colours_batteries_below_the_fleet_thresholds(
 # -- reboot -----------------------------------------------------------------------------------
 
 def test_reboot_acks_every_drone_but_the_one_that_is_off(
-        capsys: pytest.CaptureFixture[str]) -> None:
+        capsys: pytest.CaptureFixture[str], mock_worlds: list[MockRadio]) -> None:
     status, out, err = _run(capsys, "reboot", FLEET, "--json", "--mock", "--mock-off", "cf02")
     assert status == 1
     assert len(err) == 1
@@ -188,13 +211,18 @@ def test_reboot_acks_every_drone_but_the_one_that_is_off(
     assert [n for n, d in drones.items() if d["acked"]] == ["cf01", "cf03", "cf04", "cf05",
                                                             "cf06"]
     assert drones["cf02"]["error"] is not None
+    (world,) = mock_worlds
+    assert _boot_counts(world) == {name: 1 if name == "cf02" else 2 for name in DRONES}
 
 
-def test_reboot_one_drone_by_name(capsys: pytest.CaptureFixture[str]) -> None:
+def test_reboot_one_drone_by_name(capsys: pytest.CaptureFixture[str],
+                                  mock_worlds: list[MockRadio]) -> None:
     status, out, err = _run(capsys, "reboot", FLEET, "--drone", "cf04", "--method", "reset",
                             "--mock")
     assert (status, err) == (0, [])
     assert out.splitlines() == ["cf04 (radio://1/90/2M/E7E7E7E704): reset acked"]
+    (world,) = mock_worlds
+    assert _boot_counts(world) == {name: 2 if name == "cf04" else 1 for name in DRONES}
 
 
 def test_reboot_unknown_drone_names_the_closest(capsys: pytest.CaptureFixture[str]) -> None:

@@ -23,13 +23,21 @@ Each drone's nRF51 side follows crazyflie2-nrf-firmware ``src/esb.c`` (``esbInte
 suppression by the up toggle (bit 3), the down toggle (bit 2) deciding between the next downlink
 packet and a retransmission of the last one, and a 1-byte empty ACK ``0xF3 | down << 2`` when the
 drone has nothing to send. Broadcasts (address 0xFFE7E7E7E7) are never acked.
+
+The nRF also obeys the power-switch ("bootloader") commands of cflib's ``PowerSwitch``
+(``[0xF3, 0xFE, command, …]``, :mod:`cfswarm.mock.firmware.power`): ``esb.c`` acks them at once,
+outside the safelink toggles, and ``main.c::handleBootloaderCmd`` switches the STM32 off or on,
+the whole drone off, or restarts it (into the firmware: the drone reboots; into the bootloader:
+it goes silent). Unicast and broadcast alike, as in ``main.c``.
 """
 
 from __future__ import annotations
 
 import array
+import hashlib
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -39,6 +47,7 @@ import cflib.crtp.radiodriver as cf_radiodriver
 import cflib.drivers.crazyradio as cf_crazyradio
 import usb.core
 
+from cfswarm.mock.firmware.power import BootloaderCommands, PowerSwitchable, is_bootloader_command
 from cfswarm.mock.world import BROADCAST_ADDRESS, DroneLink, MockWorld
 from cfswarm.radio.uri import Datarate
 
@@ -121,23 +130,47 @@ class _NrfSide:
 
     The ACK payload for an uplink packet is chosen when that packet arrives, before the STM32 has
     seen it (``esbInterruptHandler`` calls ``setupTx`` at once), so the answer to a request travels
-    in a later ACK, as on hardware.
+    in a later ACK, as on hardware. ``world_lock`` guards the calls into the drone for the
+    power-switch commands; ``device_address`` is the chip's 6-byte ``DEVICEADDR``.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, world_lock: threading.RLock, device_address: bytes) -> None:
         self.lock = threading.Lock()
+        self._world_lock = world_lock
+        self._device_address = device_address
         self.reset()
 
     def reset(self) -> None:
-        """Power-on state: no safelink, both toggles at 1 (``esb.c`` statics)."""
+        """Power-on state: no safelink, both toggles at 1 (``esb.c`` statics), nothing of its
+        own to send, no RESET_INIT seen (``main.c`` statics)."""
         self.has_safelink = False
         self.curr_up = 1
         self.curr_down = 1
         self._last: bytes | None = None  # None: the empty ACK was sent last
+        self._own: deque[bytes] = deque()  # the nRF's own answers (bootloader commands)
+        self._bootloader = BootloaderCommands(self._device_address)
+
+    def bootloader_command(self, link: DroneLink, packet: bytes) -> None:
+        """``handleBootloaderCmd`` (main loop, after the ACK went out): act on the drone, queue
+        the nRF's answer if any; a restart of the nRF loses its radio state."""
+        endpoint = link.endpoint
+        drone = endpoint if isinstance(endpoint, PowerSwitchable) else None
+        with self._world_lock:
+            outcome = self._bootloader.handle(packet, drone)
+        if outcome.nrf_reset:
+            self.reset()
+        if outcome.reply is not None:
+            self._own.append(outcome.reply)
 
     def receive(self, link: DroneLink, packet: bytes) -> bytes:
         """One unicast packet received; returns the ACK payload (at least 1 byte)."""
         header = packet[0]
+        if is_bootloader_command(packet):
+            # esb.c: acked at once with the next packet (no toggle change, no duplicate check)
+            self._last = self._next_downlink(link)
+            ack = self._ack_payload()
+            self.bootloader_command(link, packet)
+            return ack
         if len(packet) == 3 and header & 0xF3 == 0xF3 and packet[1] == 0x05:
             # Safelink request: answered by the nRF itself with the same 3 bytes.
             self.has_safelink = bool(packet[2])
@@ -156,7 +189,7 @@ class _NrfSide:
         return ack
 
     def _next_downlink(self, link: DroneLink) -> bytes | None:
-        reply = link.downlink()
+        reply = self._own.popleft() if self._own else link.downlink()
         if reply is None or len(reply) == 0:
             return None
         reply = bytes(reply[:_MAX_PACKET])
@@ -173,9 +206,9 @@ class _NrfSide:
 def _deliver(link: DroneLink, packet: bytes, broadcast: bool) -> None:
     """Pass a packet on to the drone's STM32, except the nRF's own port 15 channel 3 traffic.
 
-    Null packets (``0xFF`` alone, cflib's poll) and the other port-15/3 packets (radio and
-    bootloader commands, P2P) stay in the radio model: the STM32 ignores null packets, and the rest
-    are not modelled.
+    Null packets (``0xFF`` alone, cflib's poll) and the other port-15/3 packets (radio commands,
+    P2P, bootloader commands: those are handled before) stay in the radio model: the STM32
+    ignores null packets, and the rest are not modelled.
     """
     if packet[0] & 0xF3 == 0xF3:
         return
@@ -341,7 +374,12 @@ class FakeCrazyradioDevice:
         if self.address == BROADCAST_ADDRESS:
             for listener in world.broadcast_links(self.channel, self.datarate):
                 if listener.reachable and not listener.lost():
-                    _deliver(listener, packet, broadcast=True)
+                    if is_bootloader_command(packet):  # main.c does not tell broadcasts apart
+                        nrf = self._radios.nrf(listener)
+                        with nrf.lock:
+                            nrf.bootloader_command(listener, packet)
+                    else:
+                        _deliver(listener, packet, broadcast=True)
             return
         link = world.link_at(self.channel, self.datarate, self.address)
         if link is not None and link.reachable and not link.lost():
@@ -370,7 +408,8 @@ class FakeRadios:
         with self._nrf_lock:
             side = self._nrf.get(link.uri)
             if side is None:
-                side = self._nrf[link.uri] = _NrfSide()
+                address = hashlib.blake2b(link.uri.encode(), digest_size=6).digest()
+                side = self._nrf[link.uri] = _NrfSide(self.world.lock, address)
             return side
 
     def find_devices(self, serial: str | None = None) -> Any:

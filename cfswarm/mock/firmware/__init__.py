@@ -2,12 +2,14 @@
 
 ``Firmware(vehicle, options, clock, violations, radio_address)`` serves link (15), platform
 (13), log (5), param (2) and mem (4) itself and hands ports 3, 6, 7, 8 and 9 to the vehicle.
+The nRF's power switch (:mod:`cfswarm.mock.firmware.power`) turns it off, on and reboots it.
 """
 
 from __future__ import annotations
 
 from cfswarm.mock.firmware.options import CURRENT_PROTOCOL_VERSION, FirmwareOptions
-from cfswarm.mock.firmware.router import FIRMWARE_PORTS, Firmware, VehicleModel
+from cfswarm.mock.firmware.power import PowerState
+from cfswarm.mock.firmware.router import FIRMWARE_PORTS, Firmware, RebootableVehicle, VehicleModel
 
 __all__ = ["CURRENT_PROTOCOL_VERSION", "FIRMWARE_PORTS", "Firmware", "FirmwareOptions",
-           "VehicleModel"]
+           "PowerState", "RebootableVehicle", "VehicleModel"]

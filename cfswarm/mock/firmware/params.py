@@ -125,6 +125,13 @@ class ParamService:
         entry.var.set(ctypes_.unpack(rest[1:], entry.var.ctype))
         return [Reply(PORT, MISC_CH, head + b"\0")]
 
+    def restore_defaults(self) -> None:
+        """Every writable parameter back to its boot value (a reboot: parameters live in RAM;
+        the mock stores none in EEPROM)."""
+        for entry in self.toc.entries:
+            if entry.var.set is not None:
+                entry.var.set(self._defaults[entry.ident])
+
     def value_updated(self, group: str, name: str) -> Reply | None:
         """The unsolicited ``[1, id u16, value]`` packet the firmware sends when it changes a
         parameter itself (``paramSetInt``/``paramSetFloat``); None for an unknown name."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import threading
 from collections import deque
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from cfswarm.clock import Clock
 from cfswarm.mock.contract import CRTP_MAX_DATA, Reply, Variable, Violations, split_header
@@ -15,6 +15,7 @@ from cfswarm.mock.firmware.log import LogService
 from cfswarm.mock.firmware.options import FirmwareOptions
 from cfswarm.mock.firmware.params import ParamService
 from cfswarm.mock.firmware.platform import ArmingSupervisor, PlatformService
+from cfswarm.mock.firmware.power import PowerState
 from cfswarm.mock.firmware.service import Malformed, Service
 from cfswarm.mock.firmware.toc import Toc
 
@@ -57,6 +58,19 @@ class VehicleModel(Protocol):
         ...
 
 
+@runtime_checkable
+class RebootableVehicle(Protocol):
+    """A vehicle the nRF's power switch can cut and restart (``Vehicle`` is one)."""
+
+    def inject_power_off(self) -> None:
+        """The STM32 loses power: no more packets or replies; the body still falls."""
+        ...
+
+    def reboot(self) -> None:
+        """The STM32 boots again: everything but the body and the battery charge is reset."""
+        ...
+
+
 def _firmware_variables() -> list[Variable]:
     """The firmware's own parameters (firmware ``src/modules/src/version.c`` group)."""
     return [
@@ -87,8 +101,11 @@ class Firmware:
         self._vehicle = vehicle
         self._clock = clock
         self._now_ns = clock.now_ns()
+        self._power_state = PowerState.RUNNING
         self._powered = vehicle.powered
         self._tx: deque[bytes] = deque()
+        self.boot_count = 1
+        """How many times this drone's STM32 has booted (1 at power-on; +1 per reboot)."""
 
         self._link = link.LinkService()
         variables = vehicle.variables() + self._link.variables() + _firmware_variables()
@@ -134,8 +151,10 @@ class Firmware:
 
     @property
     def reachable(self) -> bool:
-        """False while the vehicle is powered off."""
-        return bool(self._vehicle.powered)
+        """False while the drone is off; True with the STM32 off by ``SYSOFF`` (the nRF acks)."""
+        if self._power_state is PowerState.SYS_OFF:
+            return True
+        return self._power_state is PowerState.RUNNING and bool(self._vehicle.powered)
 
     def advance_to(self, time_ns: int) -> None:
         """Run the vehicle and the log timers up to ``time_ns`` in steps of at most
@@ -176,7 +195,76 @@ class Firmware:
             if reply is not None and self._powered:
                 self._tx.append(reply.to_bytes())
 
+    # -- the nRF's power switch (cfswarm.mock.firmware.power.PowerSwitchable) ---------------
+
+    @property
+    def power_state(self) -> PowerState:
+        """What the nRF powers: RUNNING unless a power-switch command said otherwise."""
+        return self._power_state
+
+    @property
+    def battery_v(self) -> float:
+        """The battery voltage (V) as ``pm.vbat`` reads it; 0 without that variable."""
+        entry = self.log_toc.by_name("pm", "vbat")
+        return float(entry.var.get()) if entry is not None else 0.0
+
+    def stm_power_off(self) -> None:
+        """``SYSOFF``: the STM32 and decks lose power (the body falls); the nRF keeps acking."""
+        with self.lock:
+            if self._power_state is not PowerState.RUNNING:
+                return
+            self._power_state = PowerState.SYS_OFF
+            self._cut_power()
+
+    def stm_power_on(self) -> None:
+        """``SYSON``: an STM32 switched off by ``SYSOFF`` boots (:meth:`reboot`); a running one
+        is left alone (``pmSetState`` to the state it is in)."""
+        with self.lock:
+            if self._power_state is PowerState.SYS_OFF:
+                self.reboot()
+
+    def all_off(self) -> None:
+        """``ALLOFF``: the whole drone off, as with the power button; silent from now on."""
+        with self.lock:
+            self._power_state = PowerState.ALL_OFF
+            self._cut_power()
+
+    def system_reset(self, to_bootloader: bool) -> None:
+        """The nRF restarts: into the firmware (the STM32 reboots) or into the bootloader,
+        which is not emulated (the drone goes silent)."""
+        with self.lock:
+            if to_bootloader:
+                self._power_state = PowerState.BOOTLOADER
+                self._cut_power()
+            else:
+                self.reboot()
+
+    def reboot(self) -> None:
+        """The STM32 boots again: vehicle and supervisor reset (``RebootableVehicle``),
+        parameters back to their defaults, no log blocks, log time 0 from now, no queued
+        replies; ``boot_count`` + 1. The body and the battery charge stay as they are."""
+        with self.lock:
+            now = max(self._clock.now_ns(), self._now_ns)
+            self._params.restore_defaults()
+            if isinstance(self._vehicle, RebootableVehicle):
+                self._vehicle.reboot()
+            self._power_state = PowerState.RUNNING
+            self._tx.clear()
+            self._log.reset()
+            self._link.reset()
+            self._log.boot_ns = now
+            self._powered = self._stm_running()
+            self.boot_count += 1
+
     # -- internals --------------------------------------------------------------------------
+
+    def _stm_running(self) -> bool:
+        return self._power_state is PowerState.RUNNING and bool(self._vehicle.powered)
+
+    def _cut_power(self) -> None:
+        if isinstance(self._vehicle, RebootableVehicle):
+            self._vehicle.inject_power_off()
+        self._check_power(max(self._clock.now_ns(), self._now_ns))
 
     def _route(self, port: int, channel: int, data: bytes, now: int,
                broadcast: bool) -> list[Reply]:
@@ -206,7 +294,7 @@ class Firmware:
                 self._tx.append(packet.to_bytes())
 
     def _check_power(self, now: int) -> None:
-        powered = bool(self._vehicle.powered)
+        powered = self._stm_running()
         if powered == self._powered:
             return
         self._powered = powered

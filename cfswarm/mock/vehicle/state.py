@@ -66,3 +66,7 @@ class VehicleState:
     """Collective thrust as a fraction of full thrust (0..1)."""
     commands: tuple[CommandRecord, ...]
     violations: int
+    boot_count: int = 1
+    """How many times the STM32 has booted: 1 at power-on, + 1 per reboot (power cycle, reset)."""
+    booted_at_ns: int = 0
+    """Vehicle time (ns) of the last boot; log timestamps count milliseconds from here."""

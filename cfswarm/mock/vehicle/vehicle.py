@@ -47,6 +47,9 @@ class Vehicle:
         """``configblockGetRadioAddress() & 0xFF``: the id in packed broadcasts."""
         self.now_ns = 0
         self.powered = True
+        self.boot_count = 1
+        """STM32 boots so far (1 at power-on; :meth:`reboot` adds one)."""
+        self.booted_at_ns = 0
         self.rssi = options.rssi_dbm
         """``radio.rssi`` (−dBm); the transport may set it."""
         self.en_high_level = 0
@@ -61,6 +64,7 @@ class Vehicle:
         o = options
         limits = Limits(o.setpoint_position_limit_m, o.setpoint_speed_limit_m_s,
                         o.setpoint_yaw_rate_limit_deg_s)
+        self._limits = limits
         self.highlevel = HighLevelCommander(o.protocol_version, o.strict_protocol, limits)
         self.commander = Commander(o.protocol_version, o.strict_protocol, limits,
                                    on_crtp_setpoint=self.highlevel.stop,
@@ -170,6 +174,44 @@ class Vehicle:
     def inject_power_off(self) -> None:
         """Power switch off: no more packets or replies; the body still falls."""
         self.powered = False
+
+    def reboot(self) -> None:
+        """The STM32 boots again (after a power cycle or a reset): powered, supervisor back to
+        its initial state (disarmed, not crashed), commander and high-level planner idle with
+        no setpoint, estimator restarted, motors off. The body (position, velocity, yaw,
+        flipped or not), the battery charge and the command history stay; the firmware resets
+        the parameters. A drone in the air falls."""
+        o, now = self.options, self.now_ns
+        # Re-initialised in place: the log/param variables and the callbacks between the
+        # modules hold these very objects.
+        HighLevelCommander.__init__(self.highlevel, o.protocol_version, o.strict_protocol,
+                                    self._limits)
+        Commander.__init__(self.commander, o.protocol_version, o.strict_protocol, self._limits,
+                           on_crtp_setpoint=self.highlevel.stop,
+                           on_relax=self._tell_high_level_state)
+        # commander.c: the setpoint watchdog counts from boot (timestamp 0 = tick 0)
+        self.commander.setpoint = NULL_SETPOINT.stamped(now)
+        Supervisor.__init__(self.supervisor, o.arming_required, o.preflight_timeout_s,
+                            o.landing_timeout_s, o.tumble_check_enabled, o.protocol_version,
+                            o.strict_protocol)
+        Localization.__init__(self.localization, self.radio_id, self._limits,
+                              self._on_measurement, self.supervisor.emergency_stop,
+                              self.supervisor.emergency_stop_watchdog)
+        est, dyn = self.estimator, self.dynamics
+        if o.estimate_starts_at_truth:
+            est.initial_position_m = dyn.position_tuple()
+        est.reset()
+        est.reset_requested = False
+        est.velocity_m_s = np.zeros(3)
+        est.yaw_deg = dyn.yaw_deg
+        dyn.thrust_ratio = 0.0
+        dyn.motors_running = False
+        self.last_extpos_m = (0.0, 0.0, 0.0)
+        self._active = NULL_SETPOINT
+        self._hl_next_ns = now
+        self.powered = True
+        self.boot_count += 1
+        self.booted_at_ns = now
 
     def inject_battery_sag(self, volts: float) -> None:
         """Extra voltage drop (V) from now on, e.g. a worn battery; 0 removes it."""
@@ -294,6 +336,8 @@ class Vehicle:
             thrust_ratio=dyn.thrust_ratio,
             commands=self.commands() if include_commands else (),
             violations=len(self.violations),
+            boot_count=self.boot_count,
+            booted_at_ns=self.booted_at_ns,
         )
 
 
