@@ -19,6 +19,7 @@ controllers, source, forwarder, spare radios, hubs, recorder, mock world.
 from __future__ import annotations
 
 import dataclasses
+import json
 import signal
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -196,6 +197,11 @@ class Flight:
         stack.callback(hubs.close)  # callbacks run last first: the hubs after the forwarder
         require = self.options.require if self.options.require is not None else fleet.radio.require
         report = hubs.connect(require)
+        # The firmware's CRTP protocol version of each drone that answered (cflib reads no
+        # firmware build at connect), with its link, for the record's settings.
+        recorder.metadata("drones", {o.drone: json.dumps(
+            {"uri": o.uri, "protocol_version": o.protocol_version,
+             "connect_s": round(o.connect_s, 3)}) for o in report.answered})
         for missing in report.missing:
             self.log.event("radio.missing", f"{missing.drone} did not answer: {missing.reason}",
                            missing.drone, "warning")

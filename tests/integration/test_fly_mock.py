@@ -9,6 +9,7 @@ thread of ours or cflib's and no controller process outlives it (cflib's per-don
 from __future__ import annotations
 
 import functools
+import json
 import multiprocessing
 import os
 import re
@@ -153,6 +154,10 @@ def test_every_drone_takes_off_flies_the_method_and_lands(tmp_path: Path, toc: P
         telemetry = list(recording.telemetry(name))
         assert len(telemetry) > 10 and telemetry[-1].value["battery_v"] > 3.0
         assert recording.count(f"/{name}/pose") > 50
+    drones = {n: json.loads(v) for n, v in recording.metadata["drones"].items()}
+    assert set(drones) == set(DRONES) and all(d["protocol_version"] >= 12 for d in drones.values())
+    assert "cfswarm" in recording.metadata and "fleet" in recording.metadata
+    assert recording.count("/mocap/frames") > 50 and recording.field() is not None
 
 
 # -- (2) faults ----------------------------------------------------------------------------------
