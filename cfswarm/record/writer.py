@@ -44,9 +44,10 @@ from cfswarm.record.errors import RecordingError
 DEFAULT_QUEUE_LIMIT = 65_536
 """Queued calls before new ones are dropped: about 25 s of a 50-drone flight (~2 700 calls/s,
 ~7 700 messages/s), at most ~100 MB of queued frames, views and setpoints."""
-_POLL_S = 0.1
+_POLL_S = 0.25
 """How often the writer thread drains the queue (real time); a flush request or ``close`` wakes
-it at once. Draining in larger batches costs less CPU per message."""
+it at once. Draining in larger batches costs less CPU per message: 0.1 s took 10 % of a core
+at a 50-drone flight's load, 0.25 s 8 % (tests/bench/bench_record.py)."""
 _DROP_REPORT_S = 1.0
 """At most one "dropped messages" event per this period."""
 
@@ -205,13 +206,12 @@ class Recorder:
                 self._stream.close()
             raise
         self._adder = _MessageAdder(self._writer, chunk_size)
-        self._pose_topics: dict[str, str] = {}
+        self._pose_channels: dict[str, int] = {}
         self._written = 0
         """Messages written and not yet counted in the stats (counted once per drain)."""
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
         self._sequence: collections.Counter[int] = collections.Counter()
-        self._topic_counts: collections.Counter[str] = collections.Counter()
         self._encoders: dict[str, Callable[[int, str | None, Any], None]] = {
             "mocap": self._write_mocap, "poses": self._write_poses, "view": self._write_view,
             "setpoint": self._write_setpoint, "telemetry": self._write_telemetry,
@@ -427,7 +427,6 @@ class Recorder:
         sequence = self._sequence[channel_id]
         self._adder.add(channel_id, t_ns, data, sequence)
         self._sequence[channel_id] = sequence + 1
-        self._topic_counts[topic] += 1
         self._written += 1
 
     def _write_mocap(self, t_ns: int, _drone: str | None, frame: MocapFrame) -> None:
@@ -436,12 +435,19 @@ class Recorder:
     def _write_poses(self, t_ns: int, _drone: str | None, frame: TrackedFrame) -> None:
         if t_ns < 0:
             raise ValueError(f"poses: negative log time {t_ns} ns")
-        topics = self._pose_topics
+        # The hot path of a recording (one message per drone per mocap frame): the channel of
+        # each drone resolved once, the sequence kept inline.
+        channels, sequence, add = self._pose_channels, self._sequence, self._adder.add
+        written = 0
         for drone, data in msg.encode_poses(frame):
-            topic = topics.get(drone)
-            if topic is None:
-                topic = topics[drone] = sch.pose_topic(drone)
-            self._add(topic, sch.POSE, t_ns, data)
+            channel_id = channels.get(drone)
+            if channel_id is None:
+                channel_id = channels[drone] = self._channel(sch.pose_topic(drone), sch.POSE)
+            seq = sequence[channel_id]
+            add(channel_id, t_ns, data, seq)
+            sequence[channel_id] = seq + 1
+            written += 1
+        self._written += written
         self._add(sch.TF_TOPIC, sch.TF, t_ns, msg.encode_transforms(frame))
         self._add(sch.TRACKING_TOPIC, sch.TRACKING, t_ns, msg.encode_tracking(frame))
 
@@ -515,7 +521,8 @@ class Recorder:
             "messages": str(s.messages), "dropped": json.dumps(s.dropped),
             "dropped_total": str(s.dropped_total), "rejected": str(s.rejected),
             "late": str(s.late), "last_error": s.last_error or "",
-            "topics": json.dumps(dict(sorted(self._topic_counts.items()))),
+            "topics": json.dumps(dict(sorted(
+                (topic, self._sequence[cid]) for topic, cid in self._channel_ids.items()))),
             "end_clock_ns": str(end_clock_ns), "end_wall_ns": str(time.time_ns())})
 
 
