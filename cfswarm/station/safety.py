@@ -127,6 +127,9 @@ class SetpointLimits:
 class _DroneState:
     battery_low_since_ns: int | None = None
     battery_warned: bool = False
+    battery_critical_fired: bool = False
+    """A critical battery lands the drone once: a voltage that recovers with the motors off and
+    sags again on the way down is the same empty battery, not a new event."""
     active: set[str] = field(default_factory=set)
     """The codes whose condition holds now (edge detection)."""
     stopped: bool = False
@@ -312,7 +315,9 @@ class SafetySupervisor:
         if volts is None or obs.phase not in AIRBORNE:
             return []
         out: list[SafetyAction] = []
-        if self._edge(state, "battery.critical", volts < thresholds.critical_v) == 1:
+        if (self._edge(state, "battery.critical", volts < thresholds.critical_v) == 1
+                and not state.battery_critical_fired):
+            state.battery_critical_fired = True
             out.append(SafetyAction(now_ns, "land_now", "battery.critical", name,
                                     f"{name}: battery {volts:.2f} V below critical "
                                     f"{thresholds.critical_v:.2f} V: landing now"))

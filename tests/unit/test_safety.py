@@ -90,6 +90,16 @@ def test_battery_critical_lands_now_and_its_boundary_is_not_critical(
     assert run(sup, clock, 80, {"cf02": flying(battery_v=3.29)}) == []
 
 
+def test_a_battery_that_recovers_and_sags_again_lands_the_drone_once(
+        sup: SafetySupervisor) -> None:
+    """With the motors off the voltage recovers; on the way down it sags again: one event."""
+    clock = SteppedClock()
+    assert codes(run(sup, clock, 2, {"cf02": flying(battery_v=3.2)})) == [
+        ("land_now", "battery.critical", "cf02")]
+    assert run(sup, clock, 2, {"cf02": flying(battery_v=3.35)}) == []
+    assert run(sup, clock, 2, {"cf02": flying(battery_v=3.2)}) == []
+
+
 def test_battery_thresholds_are_per_drone(sup: SafetySupervisor) -> None:
     clock = SteppedClock()
     obs = {"cf01": flying(battery_v=3.55), "cf06": flying(1.0, battery_v=3.55)}
