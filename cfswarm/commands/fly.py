@@ -69,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
     fleet = load_fleet(args.fleet)
     if args.mock_off and not args.mock:
         raise UsageError("--mock-off needs --mock", prog=PROG)
+    if isinstance(args.require, int) and args.require > len(fleet.drones):
+        raise UsageError(f"--require {args.require}: the fleet has {len(fleet.drones)} drones",
+                         prog=PROG)
     options = FlightOptions(mock=args.mock, duration_s=args.duration, faults=args.faults,
                             record_path=args.record, require=args.require, live=args.live,
                             command_line=["cfswarm", *sys.argv[1:]], cache_dir=args.toc_cache,

@@ -275,6 +275,9 @@ def test_faults_without_mock_and_bad_specs_are_usage_errors(
     assert "--faults needs --mock" in capsys.readouterr().err
     assert main(["fly", str(fleet), "--mock", "--require", "most"]) == 2
     assert "expected all, any or a count" in capsys.readouterr().err
+    assert main(["fly", str(fleet), "--mock", "--require", "4"]) == 2  # before connecting
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "cfswarm fly: error: --require 4: the fleet has 3 drones"]
 
 
 # -- Ctrl-C ----------------------------------------------------------------------------------------
