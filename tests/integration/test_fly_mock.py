@@ -179,7 +179,9 @@ def test_mocap_loss_beyond_the_timeout_lands_the_drone(tmp_path: Path, toc: Path
     _fleet, outcome = fly(tmp_path, toc, f"cf00:mocap-loss@{FAULT_AT_S}s+0.6s")
     fault = times_of(outcome, "fault.mocap-loss", "cf00")[0]
     lost = times_of(outcome, "safety.mocap.lost", "cf00")[0]
-    assert 0.25 <= lost - fault < 0.25 + 0.3  # the timeout, plus a control step and a frame
+    # The pose age counts from the last frame seen, which arrived up to one mocap period
+    # (10 ms) before the fault was carried out; then the timeout, a control step and a frame.
+    assert 0.25 - 0.011 <= lost - fault < 0.25 + 0.3
     assert "safety.mocap.lost_long" not in outcome.kinds("cf00")
     assert outcome.phases["cf00"] == "landed" and outcome.exit_code == 0
     others_flew_the_whole_mission(outcome, "cf00")
