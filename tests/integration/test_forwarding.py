@@ -21,7 +21,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-import cflib.crtp
 import numpy as np
 import pytest
 import usb.core
@@ -51,25 +50,7 @@ IDENTITY = (0.0, 0.0, 0.0, 1.0)
 
 # -- fixtures and helpers -----------------------------------------------------------------------
 
-def _threads() -> set[threading.Thread]:
-    return {t for t in threading.enumerate()
-            if t is not threading.main_thread() and t.name != "Shared Radio"}
-
-
-@pytest.fixture(autouse=True)
-def no_leftover_threads() -> Iterator[None]:
-    before = _threads()
-    yield
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline and _threads() - before:
-        time.sleep(0.02)
-    left = _threads() - before
-    assert not left, f"threads left running: {sorted(t.name for t in left)}"
-
-
-@pytest.fixture(scope="module", autouse=True)
-def cflib_drivers() -> None:
-    cflib.crtp.init_drivers()
+pytestmark = pytest.mark.usefixtures("no_leftover_threads", "cflib_drivers")
 
 
 def make_fleet(folder: Path, uris: Sequence[str], *, mode: str = "auto", extpose: bool = False,

@@ -25,7 +25,6 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
-import cflib.crtp
 import cflib.drivers.crazyradio as crazyradio
 import pytest
 from cflib.crazyflie import Crazyflie
@@ -120,26 +119,7 @@ def pump_until_done(world: MockRadio, fn: Callable[[], T], each_step: Callable[[
 
 # -- fixtures -----------------------------------------------------------------------------------
 
-def _link_threads() -> set[threading.Thread]:
-    # cflib's per-dongle "Shared Radio" thread lives as long as the process (cflib's design).
-    return {t for t in threading.enumerate()
-            if t is not threading.main_thread() and t.name != "Shared Radio"}
-
-
-@pytest.fixture(autouse=True)
-def no_leftover_threads() -> Iterator[None]:
-    before = _link_threads()
-    yield
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline and _link_threads() - before:
-        time.sleep(0.02)
-    left = _link_threads() - before
-    assert not left, f"threads left running: {sorted(t.name for t in left)}"
-
-
-@pytest.fixture(scope="module", autouse=True)
-def cflib_drivers() -> None:
-    cflib.crtp.init_drivers()
+pytestmark = pytest.mark.usefixtures("no_leftover_threads", "cflib_drivers")
 
 
 @contextmanager
