@@ -7,8 +7,10 @@ each phase change and each warning is one printed line, so logs stay readable.
 
 from __future__ import annotations
 
+import logging
 import math
 import sys
+import threading
 from collections import deque
 from collections.abc import Callable, Mapping
 
@@ -36,6 +38,7 @@ class FlightView:
         self._out = out
         self._phase = "connect"
         self._warnings: deque[str] = deque(maxlen=_WARNINGS)
+        self._warnings_lock = threading.Lock()  # log records arrive from other threads
         self._next_ns = 0
         self.mission_length_s: float | None = None
         b = fleet.safety.battery
@@ -46,13 +49,21 @@ class FlightView:
         if live and sys.stdout.isatty():
             self._live = Live(console=Console(), refresh_per_second=4, transient=False)
             self._live.start()
+        # cfswarm's own log warnings (a forwarding or link problem) become warnings of the view:
+        # printed to stderr by Python's last-resort handler they would tear the live table.
+        self._log_handler = _ViewLogHandler(self)
+        self._logger = logging.getLogger("cfswarm")
+        self._logger.addHandler(self._log_handler)
+        self._propagate = self._logger.propagate
+        self._logger.propagate = False
 
     def event(self, kind: str, message: str, level: str) -> None:
         """An event of the flight: a phase change sets the header, a warning is listed."""
         if kind.startswith("phase."):
             self._phase = kind.removeprefix("phase.")
         if level in ("warning", "error"):
-            self._warnings.append(message)
+            with self._warnings_lock:
+                self._warnings.append(message)
         if self._live is None and (kind.startswith("phase.") or level in ("warning", "error")):
             self._out(f"{kind}: {message}")
 
@@ -86,10 +97,32 @@ class FlightView:
                                   mission_length_s=length if length and math.isfinite(length)
                                   else None,
                                   mocap_rate_hz=bridge.mocap_rate_hz(), drones=drones,
-                                  warnings=tuple(self._warnings), mock=self._mock, keys=_KEYS)
+                                  warnings=self._recent_warnings(), mock=self._mock, keys=_KEYS)
         self._live.update(render(snapshot, self._thresholds))
 
+    def _recent_warnings(self) -> tuple[str, ...]:
+        with self._warnings_lock:
+            return tuple(self._warnings)
+
     def close(self) -> None:
+        self._logger.removeHandler(self._log_handler)
+        self._logger.propagate = self._propagate
         if self._live is not None:
             self._live.stop()
             self._live = None
+
+
+class _ViewLogHandler(logging.Handler):
+    """Hands cfswarm's log records of level warning and above to the flight's view."""
+
+    def __init__(self, view: FlightView) -> None:
+        super().__init__(level=logging.WARNING)
+        self._view = view
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            level = "error" if record.levelno >= logging.ERROR else "warning"
+            self._view.event(f"log.{record.name.removeprefix('cfswarm.')}",
+                             record.getMessage(), level)
+        except Exception:  # a log call must never break the flight
+            self.handleError(record)
