@@ -32,6 +32,7 @@ from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.swarm import CachedCfFactory, Swarm
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crtp.crtpstack import CRTPPacket
+from cflib_waits import DELIVERY_S, TIMEOUT_S, call_within, wait_until
 
 from cfswarm.mock import MockRadio, faults, mock_radio
 from cfswarm.mock.adapters.crazyradio import ZERO_COST
@@ -41,10 +42,6 @@ from cfswarm.radio.broadcast import PositionBroadcaster
 T = TypeVar("T")
 
 CHANNEL = 80
-TIMEOUT_S = 5.0
-"""Longest wait for one blocking cflib call (connect, TOC, params, close)."""
-DELIVERY_S = 2.0
-"""Longest wait for one packet to reach the drone, or for a reply to reach cflib."""
 PERIOD_S = 0.05
 """The control loop of the flights: setpoints and mocap at 20 Hz of stepped time."""
 
@@ -56,37 +53,6 @@ def radio_uri(i: int) -> str:
 def sim_uri() -> str:
     return f"sim://flight-{uuid.uuid4().hex[:8]}"
 
-
-# -- bounded waits ------------------------------------------------------------------------------
-
-def wait_until(predicate: Callable[[], bool], timeout_s: float = DELIVERY_S,
-               what: str = "the condition") -> None:
-    """Poll ``predicate`` (real time) until it holds; fail after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.001)
-
-
-def call_within(fn: Callable[[], T], timeout_s: float = TIMEOUT_S) -> T:
-    """Run a blocking cflib call on a helper thread; fail (never hang) if it takes too long."""
-    result: list[T] = []
-    errors: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            result.append(fn())
-        except BaseException as exc:  # re-raised on the test thread
-            errors.append(exc)
-
-    worker = threading.Thread(target=run, name="call_within", daemon=True)
-    worker.start()
-    worker.join(timeout_s)
-    assert not worker.is_alive(), f"{fn} did not return within {timeout_s} s"
-    if errors:
-        raise errors[0]
-    return result[0]
 
 
 def pump_until_done(world: MockRadio, fn: Callable[[], T], each_step: Callable[[], None],

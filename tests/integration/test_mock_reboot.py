@@ -10,12 +10,9 @@ test closes every link it opened (``no_leftover_threads``). ``stm_power_cycle`` 
 
 from __future__ import annotations
 
-import threading
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TypeVar
 
 import pytest
 from cflib.crazyflie import Crazyflie
@@ -24,50 +21,15 @@ from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crtp.radiodriver import RadioManager
 from cflib.drivers.crazyradio import Crazyradio
 from cflib.utils.power_switch import PowerSwitch
+from cflib_waits import call_within, wait_until
 
 from cfswarm.mock import MockRadio, mock_radio
 from cfswarm.mock.adapters.crazyradio import ZERO_COST
 from cfswarm.mock.firmware import Firmware
 from cfswarm.mock.firmware.power import PowerState
 
-T = TypeVar("T")
-
 URI = "radio://0/80/2M/E7E7E7E701"
-TIMEOUT_S = 5.0
-DELIVERY_S = 2.0
 PERIOD_S = 0.05
-
-
-# -- bounded waits and cflib helpers ------------------------------------------------------------
-
-def wait_until(predicate: Callable[[], bool], timeout_s: float = DELIVERY_S,
-               what: str = "the condition") -> None:
-    """Poll ``predicate`` (real time) until it holds; fail after ``timeout_s``."""
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.001)
-
-
-def call_within(fn: Callable[[], T], timeout_s: float = TIMEOUT_S) -> T:
-    """Run a blocking cflib call on a helper thread; fail (never hang) if it takes too long."""
-    result: list[T] = []
-    errors: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            result.append(fn())
-        except BaseException as exc:  # re-raised on the test thread
-            errors.append(exc)
-
-    worker = threading.Thread(target=run, name="call_within", daemon=True)
-    worker.start()
-    worker.join(timeout_s)
-    assert not worker.is_alive(), f"{fn} did not return within {timeout_s} s"
-    if errors:
-        raise errors[0]
-    return result[0]
 
 
 pytestmark = pytest.mark.usefixtures("no_leftover_threads", "cflib_drivers")
