@@ -6,6 +6,8 @@ heading and sees nothing but the :class:`~cfswarm.method.localview.LocalView` it
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from cfswarm.method.core import step
@@ -21,24 +23,51 @@ def _pair(v: np.ndarray) -> tuple[float, float]:
 
 def agent_step(params: MethodParams, scale: FieldScale, view: LocalView) -> Setpoint:
     """The setpoint for one drone from its local view (the same arithmetic as the swarm step)."""
-    offsets = view.neighbour_offsets_m
+    return agents_step(params, scale, (view,))[0]
+
+
+def agents_step(params: MethodParams, scale: FieldScale,
+                views: Sequence[LocalView]) -> list[Setpoint]:
+    """The setpoint of each of several drones, each from its own local view alone.
+
+    One vectorised :func:`~cfswarm.method.core.step` over the edges of every view, each edge
+    owned by the drone whose view holds it: what drone i gets depends on ``views[i]`` only, and
+    equals ``agent_step(params, scale, views[i])`` to the last bit (the same element-wise
+    arithmetic, and sums taken per owner in the view's order). Costs about one ``agent_step``
+    for a few dozen views, where a loop of them costs one each.
+    """
+    n = len(views)
+    if n == 0:
+        return []
+    counts = np.fromiter((v.neighbour_count for v in views), dtype=np.intp, count=n)
+    wall_counts = np.fromiter((len(v.wall_distances_m) for v in views), dtype=np.intp, count=n)
+    offsets = (np.concatenate([v.neighbour_offsets_m for v in views]) if n > 1
+               else views[0].neighbour_offsets_m)
+    headings = (np.concatenate([v.neighbour_headings_rad for v in views]) if n > 1
+                else views[0].neighbour_headings_rad)
     # The same arithmetic as the swarm's edges (cfswarm.spatial.neighbours), not np.hypot: a
     # replay that recomputes a simulation's setpoints from its views must match bit for bit.
     dx, dy = offsets[:, 0], offsets[:, 1]
     distances = np.sqrt(dx * dx + dy * dy)
     seen = distances > 0.0
-    edges = Edges(owner=np.zeros(int(seen.sum()), dtype=np.intp), offset_m=offsets[seen],
-                  distance_m=distances[seen], heading_rad=view.neighbour_headings_rad[seen])
-    walls = WallContacts(owner=np.zeros(len(view.wall_distances_m), dtype=np.intp),
-                         distance_m=np.maximum(view.wall_distances_m, 1e-3),
-                         normal=view.wall_normals)
-    r = step(params, scale, np.array([view.own_value]), np.array([view.heading_rad]), edges, walls)
-    return Setpoint(
-        velocity_m_s=_pair(r.velocity_m_s[0]), heading_rad=float(r.heading_rad[0]),
-        speed_m_s=float(r.speed_m_s[0]), turn_rate_rad_s=float(r.turn_rate_rad_s[0]),
-        sigma_m=float(r.sigma_m[0]), proximal=_pair(r.proximal[0]),
-        alignment=_pair(r.alignment[0]), boundary=_pair(r.boundary[0]),
-        total=_pair(r.total[0]), own_value=view.own_value)
+    owner = np.repeat(np.arange(n, dtype=np.intp), counts)
+    edges = Edges(owner=owner[seen], offset_m=offsets[seen], distance_m=distances[seen],
+                  heading_rad=headings[seen])
+    wall_distances = (np.concatenate([v.wall_distances_m for v in views]) if n > 1
+                      else views[0].wall_distances_m)
+    wall_normals = (np.concatenate([v.wall_normals for v in views]) if n > 1
+                    else views[0].wall_normals)
+    walls = WallContacts(owner=np.repeat(np.arange(n, dtype=np.intp), wall_counts),
+                         distance_m=np.maximum(wall_distances, 1e-3), normal=wall_normals)
+    own = np.fromiter((v.own_value for v in views), dtype=np.float64, count=n)
+    heading = np.fromiter((v.heading_rad for v in views), dtype=np.float64, count=n)
+    r = step(params, scale, own, heading, edges, walls)
+    return [Setpoint(
+        velocity_m_s=_pair(r.velocity_m_s[i]), heading_rad=float(r.heading_rad[i]),
+        speed_m_s=float(r.speed_m_s[i]), turn_rate_rad_s=float(r.turn_rate_rad_s[i]),
+        sigma_m=float(r.sigma_m[i]), proximal=_pair(r.proximal[i]),
+        alignment=_pair(r.alignment[i]), boundary=_pair(r.boundary[i]),
+        total=_pair(r.total[i]), own_value=views[i].own_value) for i in range(n)]
 
 
 class AgentController:

@@ -1,102 +1,173 @@
 """The child side of the controller processes, and the bytes they exchange with the station.
 
-Each drone's controller runs in its own OS process (started with ``spawn``) through
-:func:`run_controller`. The process is given only the method's constants, the field's value range
-and its initial heading; after that it learns nothing but one local view per control step.
+Each controller process runs :func:`run_controllers` for one *group* of drones: one drone per
+process by default (``station.controller_processes: per-drone``), or several drones per process
+on machines with few cores. Within a process every drone has its own
+:class:`GroupControllers` entry, which is given only the method's constants, the field's value
+range, its initial heading and, each control step, its own local view: a group shares a process,
+never a view.
 
-Wire format (little-endian, over one ``multiprocessing`` pipe per drone; one message per
-``send_bytes``):
+Wire format (little-endian; one message per ``send_bytes``):
 
-station → controller
-    ``STEP``   header ``<BqII`` (kind, step, k neighbours, w walls), then float64: own value,
-               heading, k × (dx, dy) offsets, k neighbour headings, w wall distances,
-               w × (nx, ny) wall normals: exactly the six fields of a LocalView, nothing else.
+station → controller process (one pipe per process)
+    ``STEP``   header ``<BqH`` (kind, step, m members), then m segments: ``<HII`` (member index in
+               the group, k neighbours, w walls) and float64: own value, heading, k × (dx, dy)
+               offsets, k neighbour headings, w wall distances, w × (nx, ny) wall normals:
+               exactly the six fields of one drone's LocalView, nothing else.
     ``STOP``   header only: exit cleanly.
     ``CRASH``  header only: exit at once with :data:`CRASH_EXIT_CODE` (fault injection).
     ``HANG``   header + one float64: stop answering for that many seconds (inf: for ever).
 
-controller → station
-    ``READY``  ``<Bq`` (kind, pid).
-    ``ANSWER`` ``<Bq15d`` (kind, step, the 15 numbers of a Setpoint in field order).
-    ``ERROR``  ``<Bq`` (kind, step) + a UTF-8 message: the method raised on that step's view.
+controller processes → station (one pipe shared by every process of the pool; each message is
+at most :data:`MAX_ATOMIC_BYTES`, so the kernel writes it whole, never interleaved)
+    ``READY``   ``<BqII`` (kind, pid, group, generation).
+    ``ANSWERS`` ``<BqIIH`` (kind, step, group, generation, count), then count × ``<H15d``
+                (member, the 15 numbers of a Setpoint in field order). A large group answers in
+                several messages.
+    ``ERROR``   ``<BqIIH`` (kind, step, group, generation, member) + a UTF-8 message: the method
+                raised on that member's view (step −1: the STEP message itself did not decode).
+
+``generation`` counts the restarts of a group, so an answer from a process that was replaced is
+never taken for its successor's.
 """
 
 from __future__ import annotations
 
 import os
+import select
 import signal
 import struct
 import threading
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from multiprocessing.connection import Connection
 
 import numpy as np
 
-from cfswarm.method.agent import AgentController
+from cfswarm.method.agent import agents_step
 from cfswarm.method.localview import LocalView, Setpoint
 from cfswarm.method.modulation import FieldScale
 from cfswarm.method.params import MethodParams
 
 STEP, STOP, CRASH, HANG = 1, 2, 3, 4
-READY, ANSWER, ERROR = 11, 12, 13
+READY, ANSWERS, ERROR = 11, 12, 13
 CRASH_EXIT_CODE = 70
 """Exit status of a controller told to crash (so a test can tell it from a real failure)."""
+MAX_ATOMIC_BYTES = select.PIPE_BUF if hasattr(select, "PIPE_BUF") else 512
+"""Pipe writes up to this size are atomic (POSIX: at least 512; Linux: 4096)."""
 
-_REQUEST = struct.Struct("<BqII")
+_REQUEST = struct.Struct("<BqH")
+_SEGMENT = struct.Struct("<HII")
 _SECONDS = struct.Struct("<d")
-_READY = struct.Struct("<Bq")
-_ANSWER = struct.Struct("<Bq15d")
-_ERROR = struct.Struct("<Bq")
+_READY = struct.Struct("<BqII")
+_REPLY = struct.Struct("<BqIIH")
+_ANSWER = struct.Struct("<H15d")
 _F8 = np.dtype("<f8")
+_LENGTH_PREFIX = 4
+"""``Connection.send_bytes`` writes a 4-byte length before the message, in the same write."""
+ANSWERS_PER_MESSAGE = (MAX_ATOMIC_BYTES - _LENGTH_PREFIX - _REPLY.size) // _ANSWER.size
+_MAX_ERROR_TEXT = 512
 
 
 class WireError(ValueError):
     """A message that does not decode (wrong kind, length or shape)."""
 
 
+@dataclass(frozen=True)
+class Reply:
+    """One decoded controller → station message."""
+
+    kind: int
+    step: int
+    group: int
+    generation: int
+    answers: tuple[tuple[int, Setpoint], ...] = ()
+    """(member, setpoint) pairs of an ANSWERS message."""
+    member: int | None = None
+    """The member an ERROR is about."""
+    pid: int | None = None
+    """The process id a READY reports."""
+    error: str | None = None
+
+
 # --- station → controller ---------------------------------------------------------------------
 
-def encode_view(step: int, view: LocalView) -> bytes:
-    """The STEP message for ``view`` at control step ``step``."""
+def encode_segment(member: int, view: LocalView) -> bytes:
+    """One member's part of a STEP message: its six LocalView fields."""
     k = view.neighbour_count
     w = len(view.wall_distances_m)
     body = np.concatenate((
         (view.own_value, view.heading_rad), view.neighbour_offsets_m.ravel(),
         view.neighbour_headings_rad, view.wall_distances_m, view.wall_normals.ravel()))
-    return _REQUEST.pack(STEP, step, k, w) + body.astype(_F8, copy=False).tobytes()
+    return _SEGMENT.pack(member, k, w) + body.astype(_F8, copy=False).tobytes()
+
+
+def encode_step(step: int, segments: Sequence[bytes]) -> bytes:
+    """The STEP message of one process from its members' :func:`encode_segment` parts."""
+    return _REQUEST.pack(STEP, step, len(segments)) + b"".join(segments)
+
+
+def encode_view(step: int, view: LocalView, member: int = 0) -> bytes:
+    """The STEP message of a one-drone process."""
+    return encode_step(step, [encode_segment(member, view)])
 
 
 def encode_control(kind: int, seconds: float = 0.0) -> bytes:
     """A STOP, CRASH or HANG message (``seconds`` only for HANG)."""
     if kind == HANG:
-        return _REQUEST.pack(HANG, 0, 0, 0) + _SECONDS.pack(seconds)
+        return _REQUEST.pack(HANG, 0, 0) + _SECONDS.pack(seconds)
     if kind not in (STOP, CRASH):
         raise ValueError(f"not a control message kind: {kind}")
-    return _REQUEST.pack(kind, 0, 0, 0)
+    return _REQUEST.pack(kind, 0, 0)
 
 
-def decode_view(data: bytes, heading_rad: float | None = None) -> tuple[int, LocalView]:
-    """(step, view) from a STEP message; ``heading_rad`` replaces the view's heading if given."""
+def decode_step(data: bytes, headings_rad: Sequence[float] | None = None
+                ) -> tuple[int, list[tuple[int, LocalView]]]:
+    """(step, [(member, view), …]) from a STEP message.
+
+    ``headings_rad[member]``, if given, replaces each view's heading (the controller's own).
+    """
     if len(data) < _REQUEST.size:
         raise WireError(f"STEP message of {len(data)} bytes is shorter than its header")
-    kind, step, k, w = _REQUEST.unpack_from(data)
+    kind, step, m = _REQUEST.unpack_from(data)
     if kind != STEP:
         raise WireError(f"expected a STEP message, got kind {kind}")
-    count = 2 + 3 * k + 3 * w
-    if len(data) != _REQUEST.size + count * _F8.itemsize:
-        raise WireError(f"STEP message of {len(data)} bytes does not hold {k} neighbours "
-                        f"and {w} walls")
-    v = np.frombuffer(data, dtype=_F8, offset=_REQUEST.size)
-    a = 2
-    offsets = v[a:a + 2 * k].reshape(k, 2)
-    a += 2 * k
-    headings = v[a:a + k]
-    a += k
-    distances = v[a:a + w]
-    a += w
-    normals = v[a:a + 2 * w].reshape(w, 2)
-    own_heading = float(v[1]) if heading_rad is None else heading_rad
-    return step, LocalView(float(v[0]), own_heading, offsets, headings, distances, normals)
+    views = []
+    at = _REQUEST.size
+    for _ in range(m):
+        if len(data) < at + _SEGMENT.size:
+            raise WireError(f"STEP message of {len(data)} bytes ends inside a member header")
+        member, k, w = _SEGMENT.unpack_from(data, at)
+        at += _SEGMENT.size
+        count = 2 + 3 * k + 3 * w
+        end = at + count * _F8.itemsize
+        if len(data) < end:
+            raise WireError(f"STEP message of {len(data)} bytes does not hold {k} neighbours "
+                            f"and {w} walls for member {member}")
+        v = np.frombuffer(data, dtype=_F8, count=count, offset=at)
+        at = end
+        a = 2
+        offsets = v[a:a + 2 * k].reshape(k, 2)
+        a += 2 * k
+        headings = v[a:a + k]
+        a += k
+        distances = v[a:a + w]
+        a += w
+        normals = v[a:a + 2 * w].reshape(w, 2)
+        if headings_rad is not None:
+            if member >= len(headings_rad):
+                raise WireError(f"STEP message names member {member} of a group of "
+                                f"{len(headings_rad)}")
+            own_heading = headings_rad[member]
+        else:
+            own_heading = float(v[1])
+        views.append((member, LocalView(float(v[0]), own_heading, offsets, headings,
+                                        distances, normals)))
+    if at != len(data):
+        raise WireError(f"STEP message of {len(data)} bytes has {len(data) - at} bytes "
+                        f"after its {m} members")
+    return step, views
 
 
 def decode_seconds(data: bytes) -> float:
@@ -108,76 +179,93 @@ def decode_seconds(data: bytes) -> float:
 
 # --- controller → station ---------------------------------------------------------------------
 
-def encode_ready(pid: int) -> bytes:
-    return _READY.pack(READY, pid)
+def encode_ready(pid: int, group: int = 0, generation: int = 0) -> bytes:
+    return _READY.pack(READY, pid, group, generation)
 
 
-def encode_answer(step: int, sp: Setpoint) -> bytes:
-    """The ANSWER message: every field of ``sp``, for control step ``step``."""
-    return _ANSWER.pack(ANSWER, step, *sp.velocity_m_s, sp.heading_rad, sp.speed_m_s,
-                        sp.turn_rate_rad_s, sp.sigma_m, *sp.proximal, *sp.alignment,
-                        *sp.boundary, *sp.total, sp.own_value)
+def _numbers(sp: Setpoint) -> tuple[float, ...]:
+    return (*sp.velocity_m_s, sp.heading_rad, sp.speed_m_s, sp.turn_rate_rad_s, sp.sigma_m,
+            *sp.proximal, *sp.alignment, *sp.boundary, *sp.total, sp.own_value)
 
 
-def encode_error(step: int, message: str) -> bytes:
-    return _ERROR.pack(ERROR, step) + message.encode("utf-8", "replace")
+def encode_answers(step: int, group: int, generation: int,
+                   answers: Sequence[tuple[int, Setpoint]]) -> list[bytes]:
+    """The ANSWERS messages (each within :data:`MAX_ATOMIC_BYTES`) for ``answers``."""
+    out = []
+    for i in range(0, len(answers), ANSWERS_PER_MESSAGE):
+        part = answers[i:i + ANSWERS_PER_MESSAGE]
+        out.append(_REPLY.pack(ANSWERS, step, group, generation, len(part)) + b"".join(
+            _ANSWER.pack(member, *_numbers(sp)) for member, sp in part))
+    return out
 
 
-def reply_kind(data: bytes) -> int:
-    """The kind of a controller → station message."""
-    if len(data) < _READY.size:
+def encode_error(step: int, group: int, generation: int, member: int, message: str) -> bytes:
+    text = message.encode("utf-8", "replace")[:_MAX_ERROR_TEXT]
+    return _REPLY.pack(ERROR, step, group, generation, member) + text
+
+
+def _setpoint(numbers: tuple[float, ...]) -> Setpoint:
+    vx, vy, heading, speed, turn, sigma, px, py, hx, hy, rx, ry, fx, fy, g = numbers
+    return Setpoint(velocity_m_s=(vx, vy), heading_rad=heading, speed_m_s=speed,
+                    turn_rate_rad_s=turn, sigma_m=sigma, proximal=(px, py),
+                    alignment=(hx, hy), boundary=(rx, ry), total=(fx, fy), own_value=g)
+
+
+def decode_reply(data: bytes) -> Reply:
+    """Any controller → station message."""
+    if not data:
+        raise WireError("empty reply")
+    kind = data[0]
+    if kind == READY:
+        if len(data) != _READY.size:
+            raise WireError(f"malformed READY message ({len(data)} bytes)")
+        _, pid, group, generation = _READY.unpack(data)
+        return Reply(READY, 0, group, generation, pid=pid)
+    if len(data) < _REPLY.size:
         raise WireError(f"reply of {len(data)} bytes is shorter than its header")
-    return data[0]
-
-
-def decode_ready(data: bytes) -> int:
-    """The pid a READY message reports."""
-    if len(data) != _READY.size or data[0] != READY:
-        raise WireError("malformed READY message")
-    return int(_READY.unpack(data)[1])
-
-
-def decode_answer(data: bytes) -> tuple[int, Setpoint]:
-    """(step, setpoint) from an ANSWER message."""
-    if len(data) != _ANSWER.size or data[0] != ANSWER:
-        raise WireError(f"malformed ANSWER message ({len(data)} bytes)")
-    _, step, vx, vy, heading, speed, turn, sigma, px, py, hx, hy, rx, ry, fx, fy, g = (
-        _ANSWER.unpack(data))
-    return step, Setpoint(velocity_m_s=(vx, vy), heading_rad=heading, speed_m_s=speed,
-                          turn_rate_rad_s=turn, sigma_m=sigma, proximal=(px, py),
-                          alignment=(hx, hy), boundary=(rx, ry), total=(fx, fy), own_value=g)
-
-
-def decode_error(data: bytes) -> tuple[int, str]:
-    if len(data) < _ERROR.size or data[0] != ERROR:
-        raise WireError("malformed ERROR message")
-    return int(_ERROR.unpack_from(data)[1]), data[_ERROR.size:].decode("utf-8", "replace")
+    _, step, group, generation, count = _REPLY.unpack_from(data)
+    if kind == ERROR:
+        return Reply(ERROR, step, group, generation, member=count,
+                     error=data[_REPLY.size:].decode("utf-8", "replace"))
+    if kind != ANSWERS:
+        raise WireError(f"unknown reply kind {kind}")
+    if len(data) != _REPLY.size + count * _ANSWER.size:
+        raise WireError(f"ANSWERS message of {len(data)} bytes does not hold {count} answers")
+    answers = []
+    for i in range(count):
+        member, *numbers = _ANSWER.unpack_from(data, _REPLY.size + i * _ANSWER.size)
+        answers.append((member, _setpoint(tuple(numbers))))
+    return Reply(ANSWERS, step, group, generation, answers=tuple(answers))
 
 
 # --- the child process ------------------------------------------------------------------------
 
-def run_controller(params: MethodParams, scale: FieldScale, heading_rad: float,
-                   conn: Connection) -> None:
-    """The controller process's whole life: answer each STEP until STOP or the station goes.
+def run_controllers(members: Sequence[tuple[MethodParams, float]], scale: FieldScale,
+                    group: int, generation: int, requests: Connection,
+                    answers: Connection) -> None:
+    """A controller process's whole life: answer each STEP until STOP or the station goes.
 
-    Locality by construction: these four arguments and the STEP messages are everything the
-    process ever receives. The controller keeps its own heading; the heading inside a view (the
-    one the station last shared for it) is ignored, so a lost answer cannot make it jump.
+    ``members``: (method constants, initial heading) of each drone this process controls, in
+    member order. Locality by construction: these arguments and the STEP messages are everything
+    the process ever receives, and each drone's setpoint is computed from its own segment alone
+    (:func:`~cfswarm.method.agent.agents_step`). Each controller keeps its own heading; the
+    heading inside a view (the one the station last shared for it) is ignored, so a lost answer
+    cannot make it jump.
     """
     if threading.current_thread() is threading.main_thread():
         # Ctrl-C reaches the whole process group; the station decides when controllers stop.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    controller = AgentController(params, scale, heading_rad)
-    conn.send_bytes(encode_ready(os.getpid()))
+    controllers = GroupControllers(members, scale)
+    answers.send_bytes(encode_ready(os.getpid(), group, generation))
     try:
         while True:
             try:
-                data = conn.recv_bytes()
+                data = requests.recv_bytes()
             except (EOFError, OSError):
                 return  # the station is gone
             kind = data[0] if data else 0
             if kind == STEP:
-                _answer(controller, data, conn)
+                _answer(controllers, group, generation, data, answers)
             elif kind == STOP:
                 return
             elif kind == CRASH:
@@ -185,17 +273,57 @@ def run_controller(params: MethodParams, scale: FieldScale, heading_rad: float,
             elif kind == HANG:
                 _hang(decode_seconds(data))
     finally:
-        conn.close()
+        requests.close()
+        answers.close()
 
 
-def _answer(controller: AgentController, data: bytes, conn: Connection) -> None:
-    step = -1
+class GroupControllers:
+    """The controllers of one process's drones: each keeps its own heading.
+
+    :meth:`step` computes every asked member's setpoint from that member's view alone, in one
+    vectorised call per set of method constants (bit-identical to one
+    :class:`~cfswarm.method.agent.AgentController` per drone, and about as fast for a few dozen
+    drones as for one).
+    """
+
+    def __init__(self, members: Sequence[tuple[MethodParams, float]], scale: FieldScale) -> None:
+        self.params = [params for params, _ in members]
+        self.headings_rad = [float(heading) for _, heading in members]
+        self.scale = scale
+
+    def step(self, views: Sequence[tuple[int, LocalView]]) -> list[tuple[int, Setpoint]]:
+        """(member, setpoint) for each (member, view); each member's heading moves on."""
+        by_params: dict[MethodParams, list[tuple[int, LocalView]]] = {}
+        for member, view in views:
+            by_params.setdefault(self.params[member], []).append((member, view))
+        out: list[tuple[int, Setpoint]] = []
+        for params, part in by_params.items():
+            setpoints = agents_step(params, self.scale, [view for _, view in part])
+            out += [(member, sp) for (member, _view), sp in zip(part, setpoints, strict=True)]
+        for member, sp in out:  # only once every part is computed: a raise moves nobody
+            self.headings_rad[member] = sp.heading_rad
+        return out
+
+
+def _answer(controllers: GroupControllers, group: int, generation: int, data: bytes,
+            conn: Connection) -> None:
     try:
-        step, view = decode_view(data, controller.heading_rad)
-        reply = encode_answer(step, controller.step(view))
-    except Exception as exc:  # the station gets one line, the controller lives on
-        reply = encode_error(step, f"{type(exc).__name__}: {exc}")
-    conn.send_bytes(reply)
+        step, views = decode_step(data, controllers.headings_rad)
+    except WireError as exc:
+        conn.send_bytes(encode_error(-1, group, generation, 0, f"WireError: {exc}"))
+        return
+    try:
+        done = controllers.step(views)
+    except Exception:  # find the view(s) the method raised on; the others still answer
+        done = []
+        for member, view in views:
+            try:
+                done += controllers.step([(member, view)])
+            except Exception as exc:  # the station gets one line, the controller lives on
+                conn.send_bytes(encode_error(step, group, generation, member,
+                                             f"{type(exc).__name__}: {exc}"))
+    for message in encode_answers(step, group, generation, done):
+        conn.send_bytes(message)
 
 
 def _hang(seconds: float) -> None:

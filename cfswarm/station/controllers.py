@@ -1,9 +1,13 @@
-"""The controller processes: one OS process per drone, stepped together at the control rate.
+"""The controller processes: one OS process per drone by default, stepped together.
 
-:class:`ControllerPool` starts one process per drone (fork server or spawn, never a plain fork
-of the threaded station) running :func:`~cfswarm.station.controller_worker.run_controller`,
-hands each its :class:`~cfswarm.method.localview.LocalView` every control step over its own
-pipe, and collects the setpoints until a deadline. What each drone gets (its status):
+:class:`ControllerPool` starts the controller processes (fork server or spawn, never a plain
+fork of the threaded station) running
+:func:`~cfswarm.station.controller_worker.run_controllers`, hands each drone's controller its
+:class:`~cfswarm.method.localview.LocalView` every control step over its process's own pipe, and
+collects the setpoints, which all processes write to one shared pipe, until a deadline. One
+process per drone is the default; ``processes=N`` hosts the drones in N processes instead, for
+large swarms on few cores (an OS process switch costs far more than a controller step there:
+docs/benchmarks.md). What each drone gets (its status):
 
 ``ok``         the setpoint its controller computed from this step's view.
 ``late``       no answer by the deadline: the last setpoint its controller computed in time
@@ -23,15 +27,17 @@ machine's monotonic clock (the processes are real); ``now_ns`` only stamps the r
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import math
 import multiprocessing
 import os
+import selectors
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
-from multiprocessing.connection import Connection, wait
+from multiprocessing.connection import Connection
 from multiprocessing.context import SpawnContext
 from multiprocessing.process import BaseProcess
 from types import TracebackType
@@ -128,44 +134,64 @@ def hover(heading_rad: float) -> Setpoint:
                     boundary=zero, total=zero, own_value=0.0)
 
 
-class _Slot:
-    """One drone's controller process and what the pool remembers of it."""
+class _Drone:
+    """One drone's controller: where it runs and what the pool remembers of it."""
 
-    def __init__(self, name: str, params: MethodParams, heading_rad: float) -> None:
+    def __init__(self, name: str, params: MethodParams, heading_rad: float, group: int,
+                 member: int) -> None:
         self.name = name
         self.params = params
         self.heading_rad = heading_rad
-        self.proc: BaseProcess | None = None
-        self.conn: Connection | None = None
-        self.pid: int | None = None
-        self.state = "starting"
-        self.started_ns = 0
-        self.misses = 0
-        self.restarts = 0
+        self.group = group
+        self.member = member
         self.late_steps = 0
         self.discarded = 0
         self.last_setpoint: Setpoint | None = None
+
+
+class _Group:
+    """One controller process and the drones it hosts (one, unless the pool groups them)."""
+
+    def __init__(self, index: int, drones: list[_Drone]) -> None:
+        self.index = index
+        self.drones = drones
+        self.proc: BaseProcess | None = None
+        self.requests: Connection | None = None
+        self.sentinel: int | None = None
+        self.pid: int | None = None
+        self.state = "starting"
+        self.generation = 0
+        self.started_ns = 0
+        self.misses = 0
+        self.restarts = 0
         self.reason: str | None = None
 
 
-class ControllerPool:
-    """One controller process per drone; :meth:`step` runs one control step through all of them.
+_ANSWERS_KEY = "answers"
 
+
+class ControllerPool:
+    """The drones' controller processes; :meth:`step` runs one control step through all of them.
+
+    ``processes``: how many controller processes host the drones; None (the default) starts one
+    per drone. Fewer processes than drones put several drones' controllers in one process, in
+    contiguous groups of about equal size; each controller still receives only its own view, but
+    a crash or hang of that process holds all its drones (and its restart restarts them all).
     ``start_method``: ``forkserver`` where the platform has it, else ``spawn`` (see
     :func:`default_start_method`); ``fork`` works but is unsafe once the station runs threads.
     ``deadline_s``: how long a step waits for answers (default 20 ms, 40 % of a 20 Hz period).
     ``misses_before_restart``: late steps in a row after which a process counts as hung.
-    ``max_restarts``: restarts per drone before it is declared dead. ``start_timeout_s``: bound
-    on the start (all processes start in parallel) and on each restart. ``stop_timeout_s``:
-    bound on a polite stop in :meth:`close` before processes are terminated.
-    Raises :class:`ControllerError` if any process does not report ready in time.
+    ``max_restarts``: restarts per process before its drones are declared dead.
+    ``start_timeout_s``: bound on the start (all processes start in parallel) and on each
+    restart. ``stop_timeout_s``: bound on a polite stop in :meth:`close` before processes are
+    terminated. Raises :class:`ControllerError` if any process does not report ready in time.
     """
 
     def __init__(self, drones: Sequence[ControllerSpec], scale: FieldScale, *,
                  initial_headings: Mapping[str, float], deadline_s: float = 0.020,
                  misses_before_restart: int = 10, max_restarts: int = 1,
                  start_timeout_s: float = 30.0, stop_timeout_s: float = 1.0,
-                 start_method: str | None = None) -> None:
+                 start_method: str | None = None, processes: int | None = None) -> None:
         names = [d.name for d in drones]
         if len(set(names)) != len(names):
             raise ValueError(f"controller pool: drone names repeat: {names}")
@@ -175,6 +201,8 @@ class ControllerPool:
         if not deadline_s > 0 or misses_before_restart < 1 or max_restarts < 0:
             raise ValueError("controller pool: deadline_s must be > 0, misses_before_restart "
                              ">= 1, max_restarts >= 0")
+        if processes is not None and processes < 1:
+            raise ValueError(f"controller pool: processes must be >= 1, got {processes}")
         for n in names:
             if not math.isfinite(initial_headings[n]):
                 raise ValueError(f"controller pool: initial heading of {n} is not finite")
@@ -190,16 +218,25 @@ class ControllerPool:
         if start_method == "forkserver":
             # The server imports the method once; each controller is then a fork of it.
             self._ctx.set_forkserver_preload([wire.__name__])
-        self._slots = [_Slot(d.name, d.controller, float(initial_headings[d.name]))
-                       for d in drones]
-        self._by_name = {s.name: s for s in self._slots}
+        self._drones = [_Drone(d.name, d.controller, float(initial_headings[d.name]), 0, 0)
+                        for d in drones]
+        self._groups = [_Group(g, members) for g, members in
+                        enumerate(_split(self._drones, processes or len(self._drones)))]
+        for group in self._groups:
+            for member, drone in enumerate(group.drones):
+                drone.group, drone.member = group.index, member
+        self._by_name = {d.name: d for d in self._drones}
         self._step = 0
         self._closed = False
         self._orphans: list[BaseProcess] = []
+        # One pipe carries every process's answers (atomic messages): one handle to wait on.
+        self._answers, self._answers_writer = self._ctx.Pipe(duplex=False)
+        self._selector = selectors.DefaultSelector()
+        self._selector.register(self._answers, selectors.EVENT_READ, _ANSWERS_KEY)
         try:
             with _single_threaded_numpy():
-                for slot in self._slots:
-                    self._launch(slot)
+                for group in self._groups:
+                    self._launch(group)
             self._await_start()
         except BaseException:
             self.close()
@@ -221,139 +258,166 @@ class ControllerPool:
         t0 = time.monotonic_ns()
         self._step += 1
         n = self._step
-        self._poll_restarts()
         outcome: dict[str, DroneStep] = {}
-        waiting: dict[Connection, _Slot] = {}
-        for slot in self._slots:
-            view = views.get(slot.name)
-            if slot.state != "running":
-                outcome[slot.name] = self._not_running(slot)
-            elif view is None:
-                outcome[slot.name] = self._outcome(slot, ControllerStatus.HELD,
-                                                   hover(slot.heading_rad))
-            elif self._send(slot, wire.encode_view(n, view)):
-                assert slot.conn is not None
-                waiting[slot.conn] = slot
-            else:
-                outcome[slot.name] = self._not_running(slot)
+        self._drain(n, t0, outcome, {})  # READYs of restarts, answers of earlier steps
+        pending: dict[str, _Drone] = {}
+        for group in self._groups:
+            if group.state != "running":
+                for drone in group.drones:
+                    outcome[drone.name] = self._not_running(drone)
+                continue
+            segments = []
+            for drone in group.drones:
+                view = views.get(drone.name)
+                if view is None:
+                    outcome[drone.name] = self._outcome(drone, ControllerStatus.HELD,
+                                                        hover(drone.heading_rad))
+                else:
+                    segments.append(wire.encode_segment(drone.member, view))
+                    pending[drone.name] = drone
+            if segments and not self._send(group, wire.encode_step(n, segments)):
+                for drone in group.drones:
+                    pending.pop(drone.name, None)
+                    outcome[drone.name] = self._not_running(drone)
         self._collect(n, t0, deadline_s if deadline_s is not None else self.deadline_s,
-                      waiting, outcome)
-        result = tuple(outcome[s.name] for s in self._slots)
+                      pending, outcome)
+        result = tuple(outcome[d.name] for d in self._drones)
         return StepResult(step=n, now_ns=now_ns, drones=result,
                           round_trip_s=(time.monotonic_ns() - t0) * 1e-9)
 
-    def _collect(self, n: int, t0: int, deadline_s: float, waiting: dict[Connection, _Slot],
+    def _collect(self, n: int, t0: int, deadline_s: float, pending: dict[str, _Drone],
                  outcome: dict[str, DroneStep]) -> None:
         end_ns = t0 + round(deadline_s * 1e9)
-        # The handles of the processes asked this step (a restart replaces a slot's handles).
-        sentinels = {s.proc.sentinel: s for s in waiting.values() if s.proc is not None}
-        pending = dict(waiting)
         while pending:
             remaining_s = (end_ns - time.monotonic_ns()) * 1e-9
             if remaining_s <= 0:
                 break
-            handles: list[Connection | int] = [*pending]
-            handles += [k for k, s in sentinels.items() if s in pending.values()]
-            settled: set[_Slot] = set()
-            for obj in wait(handles, remaining_s):
-                slot = (pending.get(obj) if isinstance(obj, Connection)
-                        else sentinels.get(obj) if isinstance(obj, int) else None)
-                if slot is None or slot in settled:
-                    continue
-                got = self._read_answers(slot, n, t0)
-                if got is None and slot.proc is not None and slot.proc.exitcode is not None:
-                    self._fail(slot)
-                    got = self._not_running(slot)
-                if got is not None:
-                    settled.add(slot)
-                    outcome[slot.name] = got
-            pending = {c: s for c, s in pending.items() if s not in settled}
-        for slot in pending.values():
-            slot.misses += 1
-            slot.late_steps += 1
-            if slot.misses >= self.misses_before_restart:
-                self._fail(slot, f"missed {slot.misses} deadlines in a row")
-                outcome[slot.name] = self._not_running(slot)
+            for key, _events in self._selector.select(remaining_s):
+                if key.data == _ANSWERS_KEY:
+                    self._drain(n, t0, outcome, pending)
+                else:
+                    group = self._groups[key.data]
+                    if group.proc is not None and group.proc.exitcode is None:
+                        continue
+                    self._drain(n, t0, outcome, pending)  # what it said before it went
+                    self._fail(group)
+                    for drone in group.drones:
+                        if pending.pop(drone.name, None) is not None:
+                            outcome[drone.name] = self._not_running(drone)
+        missed = {self._groups[d.group] for d in pending.values()}
+        for group in missed:
+            group.misses += 1
+            if group.misses >= self.misses_before_restart:
+                self._fail(group, f"missed {group.misses} deadlines in a row")
+        for drone in pending.values():
+            drone.late_steps += 1
+            group = self._groups[drone.group]
+            if group.state == "running":
+                outcome[drone.name] = self._outcome(drone, ControllerStatus.LATE,
+                                                    self._held(drone))
             else:
-                outcome[slot.name] = self._outcome(slot, ControllerStatus.LATE, self._held(slot))
+                outcome[drone.name] = self._not_running(drone)
 
-    def _read_answers(self, slot: _Slot, n: int, t0: int) -> DroneStep | None:
-        """Read what ``slot`` has sent; its outcome if step ``n``'s answer is among it."""
-        conn = slot.conn
-        assert conn is not None
+    def _drain(self, n: int, t0: int, outcome: dict[str, DroneStep],
+               pending: dict[str, _Drone]) -> None:
+        """Handle every reply that has arrived (never waits)."""
         try:
-            while conn.poll():
-                data = conn.recv_bytes()
-                kind = wire.reply_kind(data)
-                if kind == wire.ANSWER:
-                    step, sp = wire.decode_answer(data)
-                    slot.heading_rad = sp.heading_rad  # the controller's heading, even if late
-                    if step != n:
-                        slot.discarded += 1
-                        continue
-                    slot.misses = 0
-                    slot.last_setpoint = sp
-                    latency = (time.monotonic_ns() - t0) * 1e-9
-                    return self._outcome(slot, ControllerStatus.OK, sp, latency)
-                if kind == wire.ERROR:
-                    step, message = wire.decode_error(data)
-                    if step != n:
-                        slot.discarded += 1
-                        continue
-                    slot.misses += 1
-                    slot.late_steps += 1
-                    return self._outcome(slot, ControllerStatus.FAILED, self._held(slot),
-                                         (time.monotonic_ns() - t0) * 1e-9, message)
-                slot.discarded += 1
-        except (EOFError, OSError):
-            self._fail(slot)  # the process is gone: the pipe reached its end
-            return self._not_running(slot)
-        except wire.WireError as exc:
-            self._fail(slot, f"sent a malformed message ({exc})")
-            return self._not_running(slot)
-        return None
+            while self._answers.poll():
+                self._dispatch(wire.decode_reply(self._answers.recv_bytes()), n, t0, outcome,
+                               pending)
+        except (EOFError, OSError, wire.WireError) as exc:  # the pool's own pipe: a bug
+            raise ControllerError(f"controller answers pipe failed: {exc}") from exc
+
+    def _dispatch(self, reply: wire.Reply, n: int, t0: int, outcome: dict[str, DroneStep],
+                  pending: dict[str, _Drone]) -> None:
+        if not 0 <= reply.group < len(self._groups):
+            return
+        group = self._groups[reply.group]
+        if reply.generation != group.generation:
+            return  # from a process that was replaced
+        if reply.kind == wire.READY:
+            if group.state in ("starting", "restarting"):
+                group.pid = reply.pid
+                group.state = "running"
+            return
+        if group.state != "running":
+            return
+        latency = (time.monotonic_ns() - t0) * 1e-9
+        if reply.kind == wire.ANSWERS:
+            for member, sp in reply.answers:
+                if not 0 <= member < len(group.drones):
+                    continue
+                drone = group.drones[member]
+                drone.heading_rad = sp.heading_rad  # the controller's heading, even if late
+                if reply.step != n or drone.name not in pending:
+                    drone.discarded += 1
+                    continue
+                group.misses = 0
+                drone.last_setpoint = sp
+                del pending[drone.name]
+                outcome[drone.name] = self._outcome(drone, ControllerStatus.OK, sp, latency)
+        elif reply.kind == wire.ERROR:
+            member = reply.member if reply.member is not None else 0
+            if not 0 <= member < len(group.drones):
+                return
+            failed = group.drones[member]
+            if reply.step != n or failed.name not in pending:
+                failed.discarded += 1
+                return
+            group.misses = 0  # it answers; the method raised on this view
+            failed.late_steps += 1
+            del pending[failed.name]
+            outcome[failed.name] = self._outcome(failed, ControllerStatus.FAILED,
+                                                 self._held(failed), latency, reply.error)
 
     # --- fault injection (dry runs and tests) -------------------------------------------------
 
     def crash(self, drone: str) -> None:
         """Tell ``drone``'s controller process to exit at once (as a crash would)."""
-        self._send(self._by_name[drone], wire.encode_control(wire.CRASH), fail=False)
+        self._send(self._group_of(drone), wire.encode_control(wire.CRASH), fail=False)
 
     def hang(self, drone: str, seconds: float = math.inf) -> None:
-        """Tell ``drone``'s controller to stop answering for ``seconds`` (inf: until killed)."""
+        """Tell ``drone``'s controller process to stop answering for ``seconds`` (inf: until
+        killed)."""
         if not seconds >= 0.0:
             raise ValueError(f"{drone}: hang seconds must be >= 0, got {seconds}")
-        self._send(self._by_name[drone], wire.encode_control(wire.HANG, seconds), fail=False)
+        self._send(self._group_of(drone), wire.encode_control(wire.HANG, seconds), fail=False)
 
     # --- state ----------------------------------------------------------------------------
 
     @property
     def drones(self) -> tuple[str, ...]:
-        return tuple(s.name for s in self._slots)
+        return tuple(d.name for d in self._drones)
+
+    @property
+    def processes(self) -> int:
+        """How many controller processes host the drones."""
+        return len(self._groups)
 
     def pids(self) -> dict[str, int | None]:
         """The current process id per drone (None while none is running)."""
-        return {s.name: s.pid for s in self._slots}
+        return {d.name: self._groups[d.group].pid for d in self._drones}
 
     def stats(self) -> list[ControllerStats]:
-        return [ControllerStats(drone=s.name, state=s.state, pid=s.pid, restarts=s.restarts,
-                                late_steps=s.late_steps, discarded_answers=s.discarded,
-                                reason=s.reason) for s in self._slots]
+        out = []
+        for d in self._drones:
+            g = self._groups[d.group]
+            out.append(ControllerStats(drone=d.name, state=g.state, pid=g.pid,
+                                       restarts=g.restarts, late_steps=d.late_steps,
+                                       discarded_answers=d.discarded, reason=g.reason))
+        return out
 
     def wait_ready(self, timeout_s: float) -> bool:
         """Wait until no controller is restarting (at most ``timeout_s``); True if none is."""
         end_ns = time.monotonic_ns() + round(timeout_s * 1e9)
         while True:
-            self._poll_restarts()
-            pending = [s for s in self._slots if s.state == "restarting"]
+            self._drain(self._step, time.monotonic_ns(), {}, {})
+            self._check_starting()
+            pending = [g for g in self._groups if g.state == "restarting"]
             remaining_s = (end_ns - time.monotonic_ns()) * 1e-9
             if not pending or remaining_s <= 0:
                 return not pending
-            handles: list[Connection | int] = []
-            for s in pending:
-                assert s.conn is not None and s.proc is not None
-                handles += [s.conn, s.proc.sentinel]
-            wait(handles, min(remaining_s, self.start_timeout_s))
+            self._selector.select(min(remaining_s, 0.1))
 
     # --- life cycle ---------------------------------------------------------------------------
 
@@ -362,9 +426,9 @@ class ControllerPool:
         if self._closed:
             return
         self._closed = True
-        for slot in self._slots:
-            self._send(slot, wire.encode_control(wire.STOP), fail=False)
-        procs = [s.proc for s in self._slots if s.proc is not None] + self._orphans
+        for group in self._groups:
+            self._send(group, wire.encode_control(wire.STOP), fail=False)
+        procs = [g.proc for g in self._groups if g.proc is not None] + self._orphans
         _join_all(procs, self.stop_timeout_s)
         for proc in procs:
             if proc.exitcode is None:
@@ -374,13 +438,16 @@ class ControllerPool:
             if proc.exitcode is None:
                 proc.kill()
         _join_all(procs, self.stop_timeout_s)
-        for slot in self._slots:
-            self._release(slot)
-            if slot.state != "dead":
-                slot.state = "stopped"
+        for group in self._groups:
+            self._release(group)
+            if group.state != "dead":
+                group.state = "stopped"
         for proc in self._orphans:
             if proc.exitcode is not None:
                 proc.close()
+        self._selector.close()
+        self._answers.close()
+        self._answers_writer.close()
 
     def __enter__(self) -> ControllerPool:
         return self
@@ -391,128 +458,145 @@ class ControllerPool:
 
     # --- internals ----------------------------------------------------------------------------
 
-    def _launch(self, slot: _Slot) -> None:
-        parent, child = self._ctx.Pipe(duplex=True)
-        proc = self._ctx.Process(target=wire.run_controller, name=f"cfswarm-ctl-{slot.name}",
-                                 args=(slot.params, self._scale, slot.heading_rad, child),
-                                 daemon=True)
+    def _group_of(self, drone: str) -> _Group:
+        return self._groups[self._by_name[drone].group]
+
+    def _launch(self, group: _Group) -> None:
+        child, parent = self._ctx.Pipe(duplex=False)
+        members = [(d.params, d.heading_rad) for d in group.drones]
+        name = (f"cfswarm-ctl-{group.drones[0].name}" if len(group.drones) == 1
+                else f"cfswarm-ctl-{group.index}")
+        proc = self._ctx.Process(target=wire.run_controllers, name=name,
+                                 args=(members, self._scale, group.index, group.generation,
+                                       child, self._answers_writer), daemon=True)
         try:
             proc.start()
         finally:
             child.close()
-        slot.proc, slot.conn, slot.pid = proc, parent, None
-        slot.started_ns = time.monotonic_ns()
-        slot.misses = 0
+        group.proc, group.requests, group.pid = proc, parent, None
+        group.sentinel = proc.sentinel
+        self._selector.register(proc.sentinel, selectors.EVENT_READ, group.index)
+        group.started_ns = time.monotonic_ns()
+        group.misses = 0
 
     def _await_start(self) -> None:
         end_ns = time.monotonic_ns() + round(self.start_timeout_s * 1e9)
         while True:
-            for slot in self._slots:
-                if slot.state == "starting":
-                    self._check_ready(slot)
-            pending = [s for s in self._slots if s.state == "starting"]
-            failed = [s for s in self._slots if s.state == "dead"]
+            self._drain(0, time.monotonic_ns(), {}, {})
+            self._check_starting()
+            pending = [g for g in self._groups if g.state == "starting"]
+            failed = [g for g in self._groups if g.state == "dead"]
             remaining_s = (end_ns - time.monotonic_ns()) * 1e-9
             if failed or (pending and remaining_s <= 0):
-                why = "; ".join(f"{s.name}: {s.reason or 'not ready'}"
-                                for s in failed + pending)
+                why = "; ".join(f"{self._label(g)}: {g.reason or 'not ready'}"
+                                for g in failed + pending)
                 raise ControllerError(
                     f"controller processes did not start within {self.start_timeout_s:g} s "
                     f"({why})")
             if not pending:
                 return
-            handles: list[Connection | int] = []
-            for s in pending:
-                assert s.conn is not None and s.proc is not None
-                handles += [s.conn, s.proc.sentinel]
-            wait(handles, remaining_s)
+            self._selector.select(min(remaining_s, 0.1))
 
-    def _check_ready(self, slot: _Slot) -> None:
-        """Move a starting/restarting slot on if its READY came, it died or it timed out."""
-        assert slot.conn is not None and slot.proc is not None
-        try:
-            if slot.conn.poll():
-                slot.pid = wire.decode_ready(slot.conn.recv_bytes())
-                slot.state = "running"
-                return
-        except (EOFError, OSError, wire.WireError) as exc:
-            slot.reason = f"no READY ({type(exc).__name__}: {exc})"
-        if slot.proc.exitcode is not None:
-            slot.reason = f"exited with status {slot.proc.exitcode} before it was ready"
-        elif time.monotonic_ns() - slot.started_ns > self.start_timeout_s * 1e9:
-            slot.reason = f"not ready within {self.start_timeout_s:g} s"
-        else:
-            return
-        self._kill(slot)
-        slot.state = "dead"
+    def _check_starting(self) -> None:
+        """A starting or restarting process that died or timed out: its drones are dead."""
+        for group in self._groups:
+            if group.state not in ("starting", "restarting") or group.proc is None:
+                continue
+            if group.proc.exitcode is not None:
+                group.reason = f"exited with status {group.proc.exitcode} before it was ready"
+            elif time.monotonic_ns() - group.started_ns > self.start_timeout_s * 1e9:
+                group.reason = f"not ready within {self.start_timeout_s:g} s"
+            else:
+                continue
+            self._kill(group)
+            group.state = "dead"
 
-    def _poll_restarts(self) -> None:
-        for slot in self._slots:
-            if slot.state == "restarting":
-                self._check_ready(slot)
-
-    def _fail(self, slot: _Slot, reason: str | None = None) -> None:
-        """The running process of ``slot`` failed: restart it once, or declare it dead.
+    def _fail(self, group: _Group, reason: str | None = None) -> None:
+        """The running process of ``group`` failed: restart it once, or declare it dead.
 
         Without a ``reason``, the process exited on its own: the reason is its exit status.
         """
-        status = self._kill(slot)
-        slot.reason = reason if reason is not None else f"exited with status {status}"
-        if slot.restarts >= self.max_restarts:
-            slot.state = "dead"
+        status = self._kill(group)
+        group.reason = reason if reason is not None else f"exited with status {status}"
+        if group.restarts >= self.max_restarts:
+            group.state = "dead"
             return
-        slot.restarts += 1
-        slot.state = "restarting"
+        group.restarts += 1
+        group.generation += 1
+        group.state = "restarting"
         # No _single_threaded_numpy here: the flight's threads run now, and setenv is not
         # thread-safe. A fork server already has it; a spawned child may get idle BLAS threads.
-        self._launch(slot)
+        self._launch(group)
 
-    def _send(self, slot: _Slot, data: bytes, *, fail: bool = True) -> bool:
-        if slot.conn is None or slot.state not in ("running", "restarting", "starting"):
+    def _send(self, group: _Group, data: bytes, *, fail: bool = True) -> bool:
+        if group.requests is None or group.state not in ("running", "restarting", "starting"):
             return False
         try:
-            slot.conn.send_bytes(data)
+            group.requests.send_bytes(data)
             return True
         except OSError as exc:  # BrokenPipeError: the process is gone
             if fail:
-                self._fail(slot, f"pipe broken ({type(exc).__name__})")
+                self._fail(group, f"pipe broken ({type(exc).__name__})")
             return False
 
-    def _kill(self, slot: _Slot) -> int | None:
-        """Kill ``slot``'s process if it still runs, reap it; its exit status."""
-        if slot.proc is not None and slot.proc.exitcode is None:
-            slot.proc.kill()
-        return self._release(slot)
+    def _kill(self, group: _Group) -> int | None:
+        """Kill ``group``'s process if it still runs, reap it; its exit status."""
+        if group.proc is not None and group.proc.exitcode is None:
+            group.proc.kill()
+        return self._release(group)
 
-    def _release(self, slot: _Slot) -> int | None:
+    def _release(self, group: _Group) -> int | None:
         status = None
-        if slot.proc is not None:
-            slot.proc.join(self.stop_timeout_s)
-            status = slot.proc.exitcode
+        if group.sentinel is not None:
+            with contextlib.suppress(KeyError, ValueError):
+                self._selector.unregister(group.sentinel)
+            group.sentinel = None
+        if group.proc is not None:
+            group.proc.join(self.stop_timeout_s)
+            status = group.proc.exitcode
             if status is not None:
-                slot.proc.close()
+                group.proc.close()
             else:
-                self._orphans.append(slot.proc)  # reaped in close()
-        if slot.conn is not None:
-            slot.conn.close()
-        slot.proc, slot.conn, slot.pid = None, None, None
+                self._orphans.append(group.proc)  # reaped in close()
+        if group.requests is not None:
+            group.requests.close()
+        group.proc, group.requests, group.pid = None, None, None
         return status
 
-    def _held(self, slot: _Slot) -> Setpoint:
-        return slot.last_setpoint if slot.last_setpoint is not None else hover(slot.heading_rad)
-
-    def _not_running(self, slot: _Slot) -> DroneStep:
-        if slot.state == "dead":
-            return self._outcome(slot, ControllerStatus.DEAD, None, error=slot.reason)
-        return self._outcome(slot, ControllerStatus.RESTARTING, hover(slot.heading_rad),
-                             error=slot.reason)
+    @staticmethod
+    def _label(group: _Group) -> str:
+        return ", ".join(d.name for d in group.drones)
 
     @staticmethod
-    def _outcome(slot: _Slot, status: ControllerStatus, sp: Setpoint | None,
+    def _held(drone: _Drone) -> Setpoint:
+        return drone.last_setpoint if drone.last_setpoint is not None else hover(drone.heading_rad)
+
+    def _not_running(self, drone: _Drone) -> DroneStep:
+        group = self._groups[drone.group]
+        if group.state == "dead":
+            return self._outcome(drone, ControllerStatus.DEAD, None, error=group.reason)
+        return self._outcome(drone, ControllerStatus.RESTARTING, hover(drone.heading_rad),
+                             error=group.reason)
+
+    def _outcome(self, drone: _Drone, status: ControllerStatus, sp: Setpoint | None,
                  latency_s: float | None = None, error: str | None = None) -> DroneStep:
-        return DroneStep(drone=slot.name, status=status, setpoint=sp,
-                         heading_rad=slot.heading_rad, latency_s=latency_s,
-                         restarts=slot.restarts, error=error)
+        return DroneStep(drone=drone.name, status=status, setpoint=sp,
+                         heading_rad=drone.heading_rad, latency_s=latency_s,
+                         restarts=self._groups[drone.group].restarts, error=error)
+
+
+def _split(drones: list[_Drone], processes: int) -> list[list[_Drone]]:
+    """``drones`` in ``processes`` contiguous groups of about equal size (none empty)."""
+    count = min(processes, len(drones))
+    if count == 0:
+        return []
+    size, extra = divmod(len(drones), count)
+    groups, at = [], 0
+    for g in range(count):
+        take = size + (1 if g < extra else 0)
+        groups.append(drones[at:at + take])
+        at += take
+    return groups
 
 
 def default_start_method() -> str:

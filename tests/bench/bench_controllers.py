@@ -61,7 +61,7 @@ def children_cpu_s(pids: list[int]) -> float:
 
 
 def run_size(drones: int, steps: int, rate_hz: float, deadline_s: float,
-             start_method: str | None) -> dict[str, float]:
+             start_method: str | None, processes: int | None = None) -> dict[str, float]:
     rng = np.random.default_rng(drones)
     arena = scaled_arena(drones)
     field = ScalarField.from_array(linear(arena, grid_shape(arena, 0.04), angle_deg=30.0), arena,
@@ -73,7 +73,8 @@ def run_size(drones: int, steps: int, rate_hz: float, deadline_s: float,
     initial = dict(zip(names, headings[0].tolist(), strict=True))
     t_start = time.perf_counter()
     with ControllerPool(fleet, field.scale, deadline_s=deadline_s, start_timeout_s=120.0,
-                        initial_headings=initial, start_method=start_method) as pool:
+                        initial_headings=initial, start_method=start_method,
+                        processes=processes) as pool:
         start_s = time.perf_counter() - t_start
         shared = headings[0].copy()
         tracked = np.ones(drones, dtype=bool)
@@ -85,7 +86,7 @@ def run_size(drones: int, steps: int, rate_hz: float, deadline_s: float,
         pids: list[int] = []
         for k in range(steps + WARMUP):
             if k == WARMUP:
-                pids = [p for p in pool.pids().values() if p is not None]
+                pids = sorted({p for p in pool.pids().values() if p is not None})
                 cpu0 = time.process_time() + children_cpu_s(pids)
                 wall0 = time.perf_counter()
             views = build_local_views(positions[k], tracked, shared, None, field, arena, params,

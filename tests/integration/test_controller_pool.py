@@ -224,3 +224,37 @@ def test_bad_options_are_refused_by_name() -> None:
         ControllerPool(DRONES, SCALE, initial_headings={"cf1": 0.0, "cf2": 0.0})
     with pytest.raises(ValueError, match="repeat"):
         ControllerPool(DRONES[:1] * 2, SCALE, initial_headings=HEADINGS)
+    with pytest.raises(ValueError, match="processes must be >= 1"):
+        ControllerPool(DRONES, SCALE, initial_headings=HEADINGS, processes=0)
+
+
+def test_grouped_processes_answer_exactly_and_a_crash_holds_only_its_group() -> None:
+    """Four drones in two processes: every drone still gets the setpoint of its own view; a
+    crash restarts its whole process (both its drones hover), the other process flies on."""
+    rng = np.random.default_rng(6)
+    drones = (*DRONES, Drone("cf4", preset("real-dm")))
+    headings = {**HEADINGS, "cf4": 0.5}
+    with ControllerPool(drones, SCALE, initial_headings=headings, deadline_s=0.2,
+                        start_timeout_s=60.0, processes=2) as p:
+        assert p.processes == 2
+        pids = p.pids()
+        assert pids["cf1"] == pids["cf2"] != pids["cf3"] == pids["cf4"]
+        agents = {d.name: AgentController(d.controller, SCALE, headings[d.name]) for d in drones}
+        for _ in range(4):
+            views = {d.name: random_view(rng, k=int(rng.integers(0, 6))) for d in drones}
+            result = step_all(p, views)
+            for d in drones:
+                v = views[d.name]
+                own = LocalView(v.own_value, agents[d.name].heading_rad, v.neighbour_offsets_m,
+                                v.neighbour_headings_rad, v.wall_distances_m, v.wall_normals)
+                assert result[d.name].status is OK
+                assert result[d.name].setpoint == agents[d.name].step(own)  # to the bit
+        p.crash("cf3")
+        crashed = step_all(p, {d.name: random_view(rng) for d in drones})
+        assert [crashed[n].status for n in ("cf1", "cf2", "cf3", "cf4")] == [
+            OK, OK, RESTARTING, RESTARTING]
+        assert p.wait_ready(60.0)
+        back = step_all(p, {d.name: random_view(rng) for d in drones})
+        assert all(back[d.name].status is OK for d in drones)
+        assert [s.restarts for s in p.stats()] == [0, 0, 1, 1]
+        assert p.pids()["cf3"] not in (None, pids["cf3"])

@@ -1,8 +1,8 @@
 """The controller processes' wire format, and the child loop run in a thread (no spawn).
 
-Locality by construction: a STEP message is exactly the six LocalView fields (its length leaves
-no room for anything else), and the child's entry point takes only params, scale, heading and a
-connection.
+Locality by construction: a STEP segment is exactly the six LocalView fields of one drone (its
+length leaves no room for anything else), and the child's entry point takes only the members'
+params and headings, the scale, its group's identity and two connections.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 import struct
 import threading
 from collections.abc import Iterator
-from dataclasses import fields
+from dataclasses import fields, replace
 from multiprocessing import Pipe
 from multiprocessing.connection import Connection
 
@@ -20,12 +20,14 @@ import numpy as np
 import pytest
 
 from cfswarm.method import AgentController, FieldScale, LocalView, MethodParams, preset
+from cfswarm.method.agent import agent_step, agents_step
 from cfswarm.method.localview import Setpoint
 from cfswarm.station import controller_worker as wire
 
 SCALE = FieldScale(0.0, 255.0, "low")
 PARAMS = preset("real-dm-alignment")
-HEADER = struct.calcsize("<BqII")
+HEADER = struct.calcsize("<BqH")
+SEGMENT = struct.calcsize("<HII")
 
 
 def random_view(seed: int, k: int = 5, w: int = 2) -> LocalView:
@@ -43,41 +45,64 @@ def assert_views_equal(a: LocalView, b: LocalView) -> None:
         np.testing.assert_array_equal(getattr(a, f.name), getattr(b, f.name), err_msg=f.name)
 
 
+def bits(sp: Setpoint) -> bytes:
+    return struct.pack("<15d", *sp.velocity_m_s, sp.heading_rad, sp.speed_m_s,
+                       sp.turn_rate_rad_s, sp.sigma_m, *sp.proximal, *sp.alignment,
+                       *sp.boundary, *sp.total, sp.own_value)
+
+
 @pytest.mark.parametrize(("k", "w"), [(0, 0), (1, 0), (7, 2), (30, 4)])
-def test_step_message_is_exactly_the_six_view_fields(k: int, w: int) -> None:
+def test_step_segment_is_exactly_the_six_view_fields(k: int, w: int) -> None:
     view = random_view(k * 10 + w, k, w)
-    data = wire.encode_view(41, view)
-    # Header (kind, step, k, w) + 2 scalars + k×3 + w×3 float64: not one byte more.
-    assert len(data) == HEADER + 8 * (2 + 3 * k + 3 * w)
-    kind, step, kk, ww = struct.unpack_from("<BqII", data)
-    assert (kind, step, kk, ww) == (wire.STEP, 41, k, w)
+    data = wire.encode_view(41, view, member=3)
+    # Header (kind, step, m) + segment (member, k, w) + 2 scalars + k×3 + w×3 float64.
+    assert len(data) == HEADER + SEGMENT + 8 * (2 + 3 * k + 3 * w)
+    assert struct.unpack_from("<BqH", data) == (wire.STEP, 41, 1)
+    assert struct.unpack_from("<HII", data, HEADER) == (3, k, w)
     expected = np.concatenate(([view.own_value, view.heading_rad],
                                view.neighbour_offsets_m.ravel(), view.neighbour_headings_rad,
                                view.wall_distances_m, view.wall_normals.ravel()))
-    np.testing.assert_array_equal(np.frombuffer(data, "<f8", offset=HEADER), expected)
-    got_step, decoded = wire.decode_view(data)
+    np.testing.assert_array_equal(np.frombuffer(data, "<f8", offset=HEADER + SEGMENT), expected)
+    got_step, decoded = wire.decode_step(data)
     assert got_step == 41
-    assert_views_equal(decoded, view)
+    assert [m for m, _ in decoded] == [3]
+    assert_views_equal(decoded[0][1], view)
 
 
-def test_decode_can_substitute_the_controllers_own_heading() -> None:
-    view = random_view(3)
-    _, decoded = wire.decode_view(wire.encode_view(1, view), heading_rad=0.25)
-    assert decoded.heading_rad == 0.25
-    assert decoded.own_value == view.own_value
+def test_a_group_message_carries_each_member_its_own_view() -> None:
+    views = [random_view(i, k=i, w=i % 3) for i in range(5)]
+    data = wire.encode_step(7, [wire.encode_segment(m, v) for m, v in enumerate(views)])
+    step, decoded = wire.decode_step(data, headings_rad=[0.1, 0.2, 0.3, 0.4, 0.5])
+    assert step == 7
+    assert [m for m, _ in decoded] == [0, 1, 2, 3, 4]
+    for (m, got), sent in zip(decoded, views, strict=True):
+        assert got.heading_rad == [0.1, 0.2, 0.3, 0.4, 0.5][m]  # the controller's own
+        assert got.own_value == sent.own_value
+        np.testing.assert_array_equal(got.neighbour_offsets_m, sent.neighbour_offsets_m)
+        np.testing.assert_array_equal(got.wall_normals, sent.wall_normals)
 
 
-def test_answer_round_trips_every_setpoint_field() -> None:
-    sp = AgentController(PARAMS, SCALE, 0.4).step(random_view(5))
-    step, back = wire.decode_answer(wire.encode_answer(9, sp))
-    assert step == 9
-    assert back == sp
+def test_answers_round_trip_every_setpoint_field_and_fit_one_atomic_write() -> None:
+    controller = AgentController(PARAMS, SCALE, 0.4)
+    answers = [(m, controller.step(random_view(m))) for m in range(60)]
+    messages = wire.encode_answers(9, 2, 1, answers)
+    assert len(messages) == math.ceil(60 / wire.ANSWERS_PER_MESSAGE)
+    assert all(len(m) + 4 <= wire.MAX_ATOMIC_BYTES for m in messages)
+    back: list[tuple[int, Setpoint]] = []
+    for m in messages:
+        reply = wire.decode_reply(m)
+        assert (reply.kind, reply.step, reply.group, reply.generation) == (wire.ANSWERS, 9, 2, 1)
+        back += reply.answers
+    assert back == answers
     assert len(fields(Setpoint)) == 10  # 15 numbers: 5 pairs + 5 scalars
 
 
-def test_ready_and_error_round_trip() -> None:
-    assert wire.decode_ready(wire.encode_ready(4321)) == 4321
-    assert wire.decode_error(wire.encode_error(7, "ValueError: bad")) == (7, "ValueError: bad")
+def test_ready_error_and_hang_round_trip() -> None:
+    ready = wire.decode_reply(wire.encode_ready(4321, 5, 2))
+    assert (ready.kind, ready.pid, ready.group, ready.generation) == (wire.READY, 4321, 5, 2)
+    error = wire.decode_reply(wire.encode_error(7, 1, 0, 3, "ValueError: bad"))
+    assert (error.kind, error.step, error.member, error.error) == (wire.ERROR, 7, 3,
+                                                                   "ValueError: bad")
     assert wire.decode_seconds(wire.encode_control(wire.HANG, 0.5)) == 0.5
 
 
@@ -86,79 +111,122 @@ def test_ready_and_error_round_trip() -> None:
                                   wire.encode_control(wire.STOP)])
 def test_malformed_step_messages_raise_wire_error(data: bytes) -> None:
     with pytest.raises(wire.WireError):
-        wire.decode_view(data)
+        wire.decode_step(data)
+
+
+def test_a_member_outside_the_group_is_refused() -> None:
+    data = wire.encode_view(1, random_view(1), member=4)
+    with pytest.raises(wire.WireError, match="member 4"):
+        wire.decode_step(data, headings_rad=[0.0, 0.0])
 
 
 def test_malformed_replies_raise_wire_error() -> None:
     with pytest.raises(wire.WireError):
-        wire.decode_answer(wire.encode_ready(1))
+        wire.decode_reply(wire.encode_ready(1)[:-1])
     with pytest.raises(wire.WireError):
-        wire.decode_ready(b"\x0b")
+        wire.decode_reply(b"\x0c" + b"\x00" * 20)
+    with pytest.raises(wire.WireError):
+        wire.decode_reply(b"\x63" + b"\x00" * 30)
     with pytest.raises(ValueError, match="control message"):
         wire.encode_control(wire.STEP)
 
 
-def test_child_entry_point_takes_only_params_scale_heading_and_a_connection() -> None:
-    sig = inspect.signature(wire.run_controller)
-    assert list(sig.parameters) == ["params", "scale", "heading_rad", "conn"]
-    hints = {name: p.annotation for name, p in sig.parameters.items()}
-    assert hints == {"params": "MethodParams", "scale": "FieldScale", "heading_rad": "float",
-                     "conn": "Connection"}
+@pytest.mark.parametrize("modulation", ["dm", "sm", "flock"])
+def test_batched_step_is_bit_identical_to_one_controller_per_drone(modulation: str) -> None:
+    params = replace(PARAMS, modulation=modulation)  # type: ignore[arg-type]
+    views = [random_view(100 + i, k=i % 9, w=i % 3) for i in range(30)]
+    batched = agents_step(params, SCALE, views)
+    one_by_one = [agent_step(params, SCALE, v) for v in views]
+    assert [bits(s) for s in batched] == [bits(s) for s in one_by_one]
+
+
+def test_group_controllers_keep_each_members_heading() -> None:
+    members = [(PARAMS, 0.1), (preset("real-dm"), -0.5), (PARAMS, 1.0)]
+    group = wire.GroupControllers(members, SCALE)
+    references = [AgentController(p, SCALE, h) for p, h in members]
+    for step in range(3):
+        views = [random_view(10 * step + m) for m in range(3)]
+        asked = [(m, LocalView(v.own_value, group.headings_rad[m], v.neighbour_offsets_m,
+                               v.neighbour_headings_rad, v.wall_distances_m, v.wall_normals))
+                 for m, v in enumerate(views) if (m + step) % 3]  # not every member every step
+        got = dict(group.step(asked))
+        for m, view in asked:
+            assert bits(got[m]) == bits(references[m].step(view))
+        assert group.headings_rad == [r.heading_rad for r in references]
+
+
+def test_child_entry_point_takes_only_members_scale_identity_and_connections() -> None:
+    sig = inspect.signature(wire.run_controllers)
+    assert list(sig.parameters) == ["members", "scale", "group", "generation", "requests",
+                                    "answers"]
 
 
 @pytest.fixture
-def child() -> Iterator[Connection]:
-    """``run_controller`` in a thread, heading 0.3; yields the station's end of the pipe."""
-    station, worker = Pipe(duplex=True)
-    thread = threading.Thread(target=wire.run_controller, args=(PARAMS, SCALE, 0.3, worker))
+def child() -> Iterator[tuple[Connection, Connection]]:
+    """``run_controllers`` for two members in a thread; yields (requests, answers) ends."""
+    req_child, req_station = Pipe(duplex=False)
+    ans_station, ans_child = Pipe(duplex=False)
+    thread = threading.Thread(target=wire.run_controllers,
+                              args=([(PARAMS, 0.3), (PARAMS, -0.2)], SCALE, 4, 0, req_child,
+                                    ans_child))
     thread.start()
     try:
-        yield station
+        yield req_station, ans_station
     finally:
-        station.send_bytes(wire.encode_control(wire.STOP))
+        req_station.send_bytes(wire.encode_control(wire.STOP))
         thread.join(5.0)
-        station.close()
+        req_station.close()
+        ans_station.close()
         assert not thread.is_alive()
 
 
-def reply(conn: Connection) -> bytes:
+def reply(conn: Connection) -> wire.Reply:
     assert conn.poll(5.0), "no reply from the controller within 5 s"
-    return conn.recv_bytes()
+    return wire.decode_reply(conn.recv_bytes())
 
 
-def test_child_answers_with_its_own_heading_not_the_views(child: Connection) -> None:
-    assert wire.reply_kind(reply(child)) == wire.READY
-    reference = AgentController(PARAMS, SCALE, 0.3)
+def test_child_answers_with_its_own_heading_not_the_views(
+        child: tuple[Connection, Connection]) -> None:
+    requests, answers = child
+    ready = reply(answers)
+    assert (ready.kind, ready.group) == (wire.READY, 4)
+    references = [AgentController(PARAMS, SCALE, 0.3), AgentController(PARAMS, SCALE, -0.2)]
     for step in range(1, 5):
-        view = random_view(step)  # its heading_rad is random: the child must ignore it
-        child.send_bytes(wire.encode_view(step, view))
-        got_step, sp = wire.decode_answer(reply(child))
-        own = LocalView(view.own_value, reference.heading_rad, view.neighbour_offsets_m,
-                        view.neighbour_headings_rad, view.wall_distances_m, view.wall_normals)
-        assert got_step == step
-        assert sp == reference.step(own)
-        assert sp.heading_rad != view.heading_rad
+        views = [random_view(2 * step), random_view(2 * step + 1)]  # random headings: ignored
+        requests.send_bytes(wire.encode_step(step, [wire.encode_segment(m, v)
+                                                    for m, v in enumerate(views)]))
+        got = reply(answers)
+        assert (got.kind, got.step) == (wire.ANSWERS, step)
+        for (member, sp), view in zip(got.answers, views, strict=True):
+            ref = references[member]
+            own = LocalView(view.own_value, ref.heading_rad, view.neighbour_offsets_m,
+                            view.neighbour_headings_rad, view.wall_distances_m,
+                            view.wall_normals)
+            assert sp == ref.step(own)
+            assert sp.heading_rad != view.heading_rad
 
 
-def test_child_reports_a_bad_message_and_lives_on(child: Connection) -> None:
-    reply(child)
-    child.send_bytes(wire.encode_view(3, random_view(3))[:-8])
-    data = reply(child)
-    assert wire.reply_kind(data) == wire.ERROR
-    step, message = wire.decode_error(data)
-    assert step == -1 and "WireError" in message
-    child.send_bytes(wire.encode_view(4, random_view(4)))
-    assert wire.decode_answer(reply(child))[0] == 4
+def test_child_reports_a_bad_message_and_lives_on(child: tuple[Connection, Connection]) -> None:
+    requests, answers = child
+    reply(answers)
+    requests.send_bytes(wire.encode_view(3, random_view(3))[:-8])
+    bad = reply(answers)
+    assert bad.kind == wire.ERROR and bad.step == -1 and "WireError" in (bad.error or "")
+    requests.send_bytes(wire.encode_view(4, random_view(4), member=1))
+    good = reply(answers)
+    assert good.step == 4 and [m for m, _ in good.answers] == [1]
 
 
 def test_child_stops_when_the_station_goes_away() -> None:
-    station, worker = Pipe(duplex=True)
-    thread = threading.Thread(target=wire.run_controller,
-                              args=(MethodParams(), SCALE, 0.0, worker))
+    req_child, req_station = Pipe(duplex=False)
+    ans_station, ans_child = Pipe(duplex=False)
+    thread = threading.Thread(target=wire.run_controllers,
+                              args=([(MethodParams(), 0.0)], SCALE, 0, 0, req_child, ans_child))
     thread.start()
     try:
-        reply(station)
+        reply(ans_station)
     finally:
-        station.close()
+        req_station.close()
         thread.join(5.0)
+        ans_station.close()
     assert not thread.is_alive()
