@@ -20,6 +20,7 @@ from cfswarm.config.fleet import (
     SafetyConfig,
     SensingConfig,
     SimConfig,
+    StationConfig,
 )
 from cfswarm.config.loader import load_fleet, parse_fleet
 
@@ -37,6 +38,7 @@ __all__ = [
     "SafetyConfig",
     "SensingConfig",
     "SimConfig",
+    "StationConfig",
     "load_fleet",
     "parse_fleet",
 ]

@@ -158,6 +158,16 @@ class SensingConfig:
 
 
 @dataclass(frozen=True)
+class StationConfig:
+    """How the ground station itself runs (``station:``)."""
+
+    controller_processes: int | None = None
+    """OS processes hosting the drones' controllers; None: one per drone."""
+    hold_cpu_awake: bool = True
+    """Hold the CPUs' wake-up latency at 0 while flying (Linux PM QoS; station/cpu_latency.py)."""
+
+
+@dataclass(frozen=True)
 class SimConfig:
     agents: int
     duration_s: float
@@ -188,6 +198,7 @@ class FleetConfig:
     recording: RecordingConfig
     sim: SimConfig
     sensing: SensingConfig = SensingConfig()
+    station: StationConfig = StationConfig()
 
     def drone(self, name: str) -> DroneConfig:
         """The drone called ``name``; KeyError if there is none."""

@@ -28,6 +28,7 @@ from cfswarm.config.fleet import (
     SafetyConfig,
     SensingConfig,
     SimConfig,
+    StationConfig,
 )
 from cfswarm.config.schema import FleetSection
 from cfswarm.config.validate import valid, validate_partial
@@ -235,6 +236,10 @@ def _build(path: Path, text: str, fleet: Any, drones: list[DroneEntry],
                               bearing_noise_std_deg=fleet.sensing.bearing_noise_std_deg,
                               max_neighbours=fleet.sensing.max_neighbours,
                               seed=fleet.sensing.seed),
+        station=StationConfig(
+            controller_processes=(None if fleet.station.controller_processes == "per-drone"
+                                  else int(fleet.station.controller_processes)),
+            hold_cpu_awake=fleet.station.hold_cpu_awake),
     )
 
 

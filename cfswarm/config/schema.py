@@ -124,6 +124,11 @@ class SensingSection(Section):
     seed: Annotated[int, Field(ge=0)] = 0
 
 
+class StationSection(Section):
+    controller_processes: Literal["per-drone"] | Annotated[int, Field(ge=1)] = "per-drone"
+    hold_cpu_awake: bool = True
+
+
 class SimSection(Section):
     agents: Annotated[int, Field(ge=1)] | None = None
     duration_s: Annotated[float, Field(gt=0.0)] = 270.0
@@ -177,6 +182,7 @@ class FleetSection(Section):
     safety: SafetySection = SafetySection()
     recording: RecordingSection = RecordingSection()
     sensing: SensingSection = SensingSection()
+    station: StationSection = StationSection()
     sim: SimSection = SimSection()
     defaults: DefaultsSection = DefaultsSection()
     drones: Annotated[tuple[DroneSection, ...], Field(min_length=1)]

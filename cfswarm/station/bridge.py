@@ -132,6 +132,7 @@ class PoseBridge:
         self._last_update: BridgeUpdate | None = None
         self._last_views: BridgeUpdate | None = None
         self._lock = threading.Lock()
+        self._views_ready = threading.Condition(self._lock)
 
     # --- inputs -------------------------------------------------------------------------------
 
@@ -182,6 +183,7 @@ class PoseBridge:
             self._last_update = update
             if views is not None:
                 self._last_views = update
+                self._views_ready.notify_all()
         for listener in self._listeners:
             listener(update)
         return update
@@ -218,6 +220,17 @@ class PoseBridge:
         """The newest update that built views."""
         with self._lock:
             return self._last_views
+
+    def wait_views(self, after: BridgeUpdate | None, timeout_s: float) -> BridgeUpdate | None:
+        """The newest update that built views, as soon as there is one other than ``after``
+        (waits at most ``timeout_s``); None if none came. What the control loop steps on: a
+        step starts the moment its frame's views are ready, not on a clock of its own."""
+        with self._views_ready:
+            if self._views_ready.wait_for(
+                    lambda: self._last_views is not None and self._last_views is not after,
+                    timeout_s):
+                return self._last_views
+            return None
 
     def positions(self) -> tuple[FloatArray, NDArray[np.bool_]]:
         """(D, 3) newest tracked positions (NaN where not tracked) and (D,) tracked, fleet order."""

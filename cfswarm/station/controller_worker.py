@@ -64,8 +64,10 @@ _READY = struct.Struct("<BqII")
 _REPLY = struct.Struct("<BqIIH")
 _ANSWER = struct.Struct("<H15d")
 _F8 = np.dtype("<f8")
-_LENGTH_PREFIX = 4
-"""``Connection.send_bytes`` writes a 4-byte length before the message, in the same write."""
+_LENGTH = struct.Struct("!i")
+_LENGTH_PREFIX = _LENGTH.size
+"""``Connection.send_bytes`` writes a 4-byte big-endian length before the message, in the same
+write (CPython's multiprocessing.connection)."""
 ANSWERS_PER_MESSAGE = (MAX_ATOMIC_BYTES - _LENGTH_PREFIX - _REPLY.size) // _ANSWER.size
 _MAX_ERROR_TEXT = 512
 
@@ -196,6 +198,24 @@ def encode_answers(step: int, group: int, generation: int,
         part = answers[i:i + ANSWERS_PER_MESSAGE]
         out.append(_REPLY.pack(ANSWERS, step, group, generation, len(part)) + b"".join(
             _ANSWER.pack(member, *_numbers(sp)) for member, sp in part))
+    return out
+
+
+def split_messages(buf: bytearray) -> list[bytes]:
+    """The complete ``send_bytes`` messages at the start of ``buf``, removed from it (a
+    partial one stays for the next read)."""
+    out = []
+    at = 0
+    while len(buf) - at >= _LENGTH_PREFIX:
+        (size,) = _LENGTH.unpack_from(buf, at)
+        if size < 0:
+            raise WireError(f"message length {size} (a message over 2 GiB?)")
+        end = at + _LENGTH_PREFIX + size
+        if end > len(buf):
+            break
+        out.append(bytes(buf[at + _LENGTH_PREFIX:end]))
+        at = end
+    del buf[:at]
     return out
 
 

@@ -231,6 +231,12 @@ class ControllerPool:
         self._orphans: list[BaseProcess] = []
         # One pipe carries every process's answers (atomic messages): one handle to wait on.
         self._answers, self._answers_writer = self._ctx.Pipe(duplex=False)
+        # Read raw and without blocking: one read takes every answer that has come (a
+        # Connection would poll and read twice per message, and each system call gives the
+        # station's other threads the interpreter lock for up to a switch interval).
+        self._answers_fd = self._answers.fileno()
+        os.set_blocking(self._answers_fd, False)
+        self._pending_bytes = bytearray()
         self._selector = selectors.DefaultSelector()
         self._selector.register(self._answers, selectors.EVENT_READ, _ANSWERS_KEY)
         try:
@@ -321,10 +327,20 @@ class ControllerPool:
     def _drain(self, n: int, t0: int, outcome: dict[str, DroneStep],
                pending: dict[str, _Drone]) -> None:
         """Handle every reply that has arrived (never waits)."""
+        buf = self._pending_bytes
         try:
-            while self._answers.poll():
-                self._dispatch(wire.decode_reply(self._answers.recv_bytes()), n, t0, outcome,
-                               pending)
+            while True:
+                try:
+                    chunk = os.read(self._answers_fd, 1 << 16)
+                except BlockingIOError:
+                    break
+                if not chunk:
+                    raise EOFError("the answers pipe was closed")
+                buf += chunk
+                if len(chunk) < 1 << 16:
+                    break
+            for message in wire.split_messages(buf):
+                self._dispatch(wire.decode_reply(message), n, t0, outcome, pending)
         except (EOFError, OSError, wire.WireError) as exc:  # the pool's own pipe: a bug
             raise ControllerError(f"controller answers pipe failed: {exc}") from exc
 

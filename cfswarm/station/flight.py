@@ -40,13 +40,14 @@ from cfswarm.record import Recorder, default_recording_path
 from cfswarm.station import flight_steps as steps
 from cfswarm.station.bridge import BridgeUpdate, PoseBridge
 from cfswarm.station.controllers import ControllerPool
+from cfswarm.station.cpu_latency import CpuLatencyHold
 from cfswarm.station.fault_plan import FaultPlan
 from cfswarm.station.flight_events import EventLog, FlightOutcome
 from cfswarm.station.flight_faults import FaultInjector
 from cfswarm.station.flight_loop import FlightLoop, positions_of, yaws_of
 from cfswarm.station.flight_view import FlightView
 from cfswarm.station.preflight import PreflightState, preflight
-from cfswarm.station.radio_connect import Require
+from cfswarm.station.radio_connect import Require, SetpointStats
 from cfswarm.station.radio_hub import RadioHubs
 from cfswarm.station.safety import SafetySupervisor
 from cfswarm.station.spare_radio import forwarder_for_hubs
@@ -115,6 +116,11 @@ class Flight:
         self.plan = FaultPlan.parse(list(options.faults), names)
         self.clock = RealClock()
         self.outcome = FlightOutcome()
+        self.cpu_hold_held = False
+        """Whether the CPUs were held awake (``station.hold_cpu_awake``)."""
+        self.setpoint_stats: dict[str, SetpointStats] = {}
+        self.latency_samples_ns: dict[str, list[int]] = {}
+        """Per drone, mocap frame arrival → cflib send of each setpoint (ns), after the run."""
         self.mission_length_s = steps.mission_length_s(options.duration_s, options.mock,
                                                        fleet.sim.duration_s)
         self.log = EventLog(self.clock, self.outcome,
@@ -225,8 +231,10 @@ class Flight:
         # 60 % of the control period: on a loaded 2-core machine 40 % missed a few steps a second
         pool = ControllerPool(flying.drones, fleet.field.scale, initial_headings=yaws_of(bridge),
                               deadline_s=0.6 / fleet.controller.rate_hz,
-                              start_method=self.options.pool_start_method)
+                              start_method=self.options.pool_start_method,
+                              processes=fleet.station.controller_processes)
         stack.callback(pool.close)
+        self._hold_cpu_awake(stack)
         injector = None
         if world is not None:  # under mock the source is a MockPoseSource: it can hide bodies
             injector = FaultInjector(world, {d.name: d for d in flying.drones},
@@ -247,7 +255,12 @@ class Flight:
         from cfswarm.mock import faults, mock_radio
 
         uris = {d.name: d.uri for d in self.fleet.drones}
-        options = {"arming_required": True, **self.options.mock_options}
+        options: dict[str, Any] = {"arming_required": True, **self.options.mock_options}
+        used = [int(d.radio.dongle) for d in self.fleet.drones
+                if d.radio is not None and d.radio.dongle.isdecimal()]
+        if self.fleet.radio.spare_dongles and "dongles" not in options:
+            # plug in the spare Crazyradios too, so a dry run broadcasts as the real one would
+            options["dongles"] = max([*used, *self.fleet.radio.spare_dongles]) + 1
         with mock_radio(self.fleet, clock=self.clock, **options) as world:
             for name in self.options.mock_off:
                 world.inject(uris[name], faults.PowerOff())
@@ -304,6 +317,21 @@ class Flight:
         recorder.mocap_frame(update.frame)
         recorder.poses(update.frame.arrival_ns, update.tracked)
 
+    def _hold_cpu_awake(self, stack: ExitStack) -> None:
+        """Hold the CPUs' wake-up latency at 0 until the flight closes (``station.hold_cpu_awake``,
+        see :mod:`cfswarm.station.cpu_latency`); without permission, say so once and fly on."""
+        if not self.fleet.station.hold_cpu_awake:
+            return
+        hold = stack.enter_context(CpuLatencyHold(0))
+        self.cpu_hold_held = hold.held
+        if hold.held:
+            self.log.event("station.cpu_awake", "holding the CPUs awake while flying (Linux PM "
+                           "QoS: wake-up latency 0)")
+        else:
+            self.log.event("station.cpu_awake", f"could not hold the CPUs awake ({hold.problem});"
+                           " control steps may be late after idle periods; see the operator "
+                           "guide, section Fly", level="warning")
+
     def _preflight(self, fleet: FleetConfig, hubs: RadioHubs, bridge: PoseBridge) -> None:
         self.log.phase("preflight", "estimator reset, then the takeoff checks")
         names = [d.name for d in fleet.drones]
@@ -352,6 +380,8 @@ class Flight:
         out.mission_s = loop.mission_s
         out.took_off = loop.took_off
         stats = hubs.setpoint_stats()
+        self.setpoint_stats = stats
+        self.latency_samples_ns = hubs.latency_samples_ns()
         mission = max(loop.mission_s, 1e-9)
         out.setpoints_sent = {n: s.sent for n, s in stats.items()}
         out.setpoint_rate_hz = {n: s.sent / mission for n, s in stats.items()}

@@ -2,11 +2,13 @@
 
 :class:`FlightLoop` holds the per-drone phases (``idle``, ``taking_off``, ``flying``,
 ``landing``, ``landed``, ``stopped``) and carries out every safety action at one place
-(:meth:`FlightLoop.carry_out`). A mission tick, at the control rate: due faults, the bridge's
-newest local views → :meth:`ControllerPool.step` → :meth:`SafetySupervisor.update` (actions
-carried out) → :meth:`SafetySupervisor.limit_setpoints` → hover setpoints (body-frame velocity,
-the drone's altitude, no yaw rate) to the hubs → headings back to the bridge. During takeoff
-and landing the same safety step runs without the controllers.
+(:meth:`FlightLoop.carry_out`). A mission step starts the moment the bridge has built a frame's
+local views (at the control rate, phase-locked to the mocap frames; on a timer of 1.5 periods
+if no frame comes): due faults, those views → :meth:`ControllerPool.step` →
+:meth:`SafetySupervisor.update` (actions carried out) → :meth:`SafetySupervisor.limit_setpoints`
+→ hover setpoints (body-frame velocity, the drone's altitude, no yaw rate) to the hubs, which
+send them at once → headings back to the bridge. During takeoff and landing the same safety
+step runs without the controllers.
 
 A drone the supervisor lands whose link is lost gets its ``land`` once the link is back (the
 firmware levels it out after 0.5 s without setpoints and stops its motors after 2 s meanwhile).
@@ -21,7 +23,7 @@ from cfswarm.config.fleet import FleetConfig
 from cfswarm.errors import CfswarmError
 from cfswarm.record import Recorder
 from cfswarm.station import flight_steps as steps
-from cfswarm.station.bridge import PoseBridge
+from cfswarm.station.bridge import BridgeUpdate, PoseBridge
 from cfswarm.station.controllers import ControllerPool, StepResult
 from cfswarm.station.fault_plan import FaultPlan
 from cfswarm.station.flight_events import EventLog
@@ -148,9 +150,11 @@ class FlightLoop:
         length = self.mission_length_s
         self.log.phase("mission", "flying the method" + (
             f" for {length:g} s" if length != float("inf") else " until stopped (Ctrl-C)"))
-        period_ns = round(1e9 / self.fleet.controller.rate_hz)
+        # Without frames (the mocap is silent), a step still runs every 1.5 periods: the
+        # drones hold, and the safety supervisor sees the loss.
+        wait_s = 1.5 / self.fleet.controller.rate_hz
         start = self.clock.now_ns()
-        next_ns = start
+        last: BridgeUpdate | None = None
         while True:
             now = self.clock.now_ns()
             self.mission_s = (now - start) / 1e9
@@ -160,11 +164,10 @@ class FlightLoop:
                 for fault in self.plan.due(self.mission_s):
                     line = self.injector.apply(fault, now)
                     self.log.event(f"fault.{fault.kind}", line, fault.drone, "warning")
-            self._control(now)
-            next_ns += period_ns
-            if next_ns <= self.clock.now_ns():
-                next_ns = self.clock.now_ns() + period_ns  # late: skip the step, do not burst
-            self.clock.sleep_until(next_ns)
+            update = self.bridge.wait_views(last, min(wait_s, max(0.0, length - self.mission_s)))
+            if update is not None:
+                last = update
+            self._control(self.clock.now_ns(), update)
 
     def _land_all(self) -> None:
         airborne = [n for n, p in self.phase.items() if p in ("taking_off", "flying")]
@@ -187,8 +190,7 @@ class FlightLoop:
 
     # --- one control step ------------------------------------------------------------------
 
-    def _control(self, now: int) -> None:
-        update = self.bridge.latest_views()
+    def _control(self, now: int, update: BridgeUpdate | None) -> None:
         flying = [n for n, p in self.phase.items() if p == "flying"]
         views = {}
         if update is not None and update.views is not None:
@@ -223,7 +225,8 @@ class FlightLoop:
         for name in flying:
             vx, vy = steps.to_body(limits.velocities_m_s[name], yaws.get(name, 0.0))
             setpoints[name] = (vx, vy, self.drones[name].altitude_m, 0.0)
-        self.hubs.send_setpoints(setpoints, now)
+        self.hubs.send_setpoints(setpoints, now,
+                                 update.frame.arrival_ns if update is not None else None)
         self.bridge.share_headings(result.headings())
         for name, view in views.items():
             if view is not None:

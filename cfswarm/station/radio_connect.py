@@ -38,6 +38,9 @@ class SetpointStats:
     handover_max_ms: float
     send_max_ms: float
     """Longest single cflib ``send_*`` call (the radio driver blocks on a full queue)."""
+    frame_to_cflib_p50_ms: float | None = None
+    """Median latency from the mocap frame a setpoint came from to cflib's ``send_*``."""
+    frame_to_cflib_p99_ms: float | None = None
 
 
 @dataclass(frozen=True)

@@ -5,11 +5,13 @@ and only this process opens the dongles, so that rule holds; cflib runs one thre
 anyway, and the mock world must be one process to simulate the swarm.
 
 Each :class:`RadioHub` holds its drones' :class:`~cfswarm.station.radio_link.DroneLink` s and
-runs two threads: a sender that, every control step, sends each streaming drone the newest
-setpoint handed over by :meth:`RadioHub.hand` (a latest-value mailbox: the caller never waits on
-the radio), and a reconnector that, when cflib reports a link lost, tries to bring it back
-(bounded attempts) while the other drones go on. A setpoint older than ``max_setpoint_age_s`` is
-replaced by a hold (no horizontal motion, no yaw rate, same altitude) and counted.
+runs two threads: a sender that sends each streaming drone the newest setpoint the moment
+:meth:`RadioHub.hand` hands it over (a latest-value mailbox: the caller never waits on the
+radio) and repeats it when no new one comes (after 1.5 control periods, then every period, so
+the firmware's setpoint watchdog never fires while the station lives), and a reconnector that,
+when cflib reports a link lost, tries to bring it back (bounded attempts) while the other drones
+go on. A setpoint older than ``max_setpoint_age_s`` is replaced by a hold (no horizontal motion,
+no yaw rate, same altitude) and counted.
 
 :class:`RadioHubs` is the fleet's facade: parallel connection under a start-up policy
 (``require``: ``"all"``, ``"any"`` or a count), setpoints, the high-level operations the flight
@@ -27,8 +29,9 @@ import contextlib
 import logging
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import cflib.crtp
@@ -52,6 +55,8 @@ __all__ = ["ConnectReport", "RadioError", "RadioHub", "RadioHubs", "SetpointStat
 
 logger = logging.getLogger(__name__)
 
+LATENCY_SAMPLES = 4096
+"""Frame → cflib latencies kept per drone (about 3.4 minutes at 20 Hz)."""
 NON_RADIO_HUB = "udp"
 """The hub name of the drones that are not on a Crazyradio."""
 _IDLE_WAIT_S = 0.05
@@ -66,6 +71,8 @@ class _Counts:
     handover_last_ns: int | None = None
     handover_max_ns: int = 0
     send_max_ns: int = 0
+    frame_to_cflib_ns: deque[int] = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
+    """Newest latencies from the mocap frame a setpoint was computed from to cflib's send."""
 
 
 class RadioHub:
@@ -89,13 +96,14 @@ class RadioHub:
         self._reconnect_interval_s = reconnect_interval_s
         self.links = {d.name: DroneLink(d, clock, cache_dir=cache_dir,
                                         telemetry_rate_hz=telemetry_rate_hz) for d in drones}
-        self._mail: dict[str, tuple[Setpoint, int, bool]] = {}
+        self._mail: dict[str, tuple[Setpoint, int, bool, int | None]] = {}
         self._mail_lock = threading.Lock()
         self.io_lock = threading.Lock()
         """Held around every send to this hub's drones (setpoints and high-level commands)."""
         self._counts = {name: _Counts() for name in self.links}
         self._stop = threading.Event()
         self._wake = threading.Event()
+        self._handed = threading.Event()
         self._threads: list[threading.Thread] = []
         self.cycles = 0
         self.missed_cycles = 0
@@ -117,22 +125,28 @@ class RadioHub:
 
     # -- setpoints ------------------------------------------------------------------------------
 
-    def hand(self, setpoints: Mapping[str, Setpoint], now_ns: int) -> None:
-        """The newest setpoints of some of this hub's drones; they stream from now on."""
+    def hand(self, setpoints: Mapping[str, Setpoint], now_ns: int,
+             frame_ns: int | None = None) -> None:
+        """The newest setpoints of some of this hub's drones; they stream from now on.
+
+        ``frame_ns``: arrival time of the mocap frame they were computed from (for the
+        frame → cflib latency). The sender sends them at once.
+        """
         with self._mail_lock:
             for name, sp in setpoints.items():
-                self._mail[name] = (sp, now_ns, True)
+                self._mail[name] = (sp, now_ns, True, frame_ns)
         for name in setpoints:
             self.links[name].streaming = True
+        self._handed.set()
 
     def send_due(self, now_ns: int) -> int:
         """One control step: each streaming drone's newest setpoint; returns the number sent."""
         with self._mail_lock:
             mail = dict(self._mail)
-            for name, (sp, at_ns, _fresh) in mail.items():
-                self._mail[name] = (sp, at_ns, False)
+            for name, (sp, at_ns, _fresh, _frame) in mail.items():
+                self._mail[name] = (sp, at_ns, False, None)
         sent = 0
-        for name, (sp, at_ns, fresh) in mail.items():
+        for name, (sp, at_ns, fresh, frame_ns) in mail.items():
             link = self.links.get(name)
             if link is None or not link.streaming or not link.connected:
                 continue
@@ -151,13 +165,16 @@ class RadioHub:
                     counts.last_error = f"{type(exc).__name__}: {exc}"
                     continue
                 send_ns = time.perf_counter_ns() - t0
+                sent_at = self._clock.now_ns()
             counts.sent += 1
             counts.held += held
             counts.send_max_ns = max(counts.send_max_ns, send_ns)
             if fresh:
-                handover = self._clock.now_ns() - at_ns
+                handover = sent_at - at_ns
                 counts.handover_last_ns = handover
                 counts.handover_max_ns = max(counts.handover_max_ns, handover)
+                if frame_ns is not None:
+                    counts.frame_to_cflib_ns.append(sent_at - frame_ns)
             sent += 1
         self.cycles += 1
         return sent
@@ -171,11 +188,21 @@ class RadioHub:
                     self.links[name].streaming = False
 
     def stats(self) -> dict[str, SetpointStats]:
-        return {name: SetpointStats(
-            drone=name, sent=c.sent, held=c.held, errors=c.errors, last_error=c.last_error,
-            handover_last_ms=None if c.handover_last_ns is None else c.handover_last_ns / 1e6,
-            handover_max_ms=c.handover_max_ns / 1e6, send_max_ms=c.send_max_ns / 1e6)
-            for name, c in self._counts.items()}
+        out = {}
+        for name, c in self._counts.items():
+            latency = sorted(c.frame_to_cflib_ns)
+            out[name] = SetpointStats(
+                drone=name, sent=c.sent, held=c.held, errors=c.errors, last_error=c.last_error,
+                handover_last_ms=(None if c.handover_last_ns is None
+                                  else c.handover_last_ns / 1e6),
+                handover_max_ms=c.handover_max_ns / 1e6, send_max_ms=c.send_max_ns / 1e6,
+                frame_to_cflib_p50_ms=_quantile_ms(latency, 0.50),
+                frame_to_cflib_p99_ms=_quantile_ms(latency, 0.99))
+        return out
+
+    def latency_samples_ns(self) -> dict[str, list[int]]:
+        """Per drone, the newest frame → cflib latencies (ns, oldest first)."""
+        return {name: list(c.frame_to_cflib_ns) for name, c in self._counts.items()}
 
     # -- threads --------------------------------------------------------------------------------
 
@@ -190,20 +217,28 @@ class RadioHub:
             self._threads.append(thread)
 
     def _send_loop(self) -> None:
-        next_ns = self._clock.now_ns()
+        # A hand-over is sent at once. Without one, the newest setpoints are repeated 1.5
+        # periods after a hand-over (a step that comes a little late must not cause a double
+        # send), then every period (a stalled flight loop still streams at the control rate).
+        next_ns = self._clock.now_ns() + self._period_ns
         while not self._stop.is_set():
             now = self._clock.now_ns()
-            if now < next_ns:
-                self._stop.wait(min((next_ns - now) / 1e9, _IDLE_WAIT_S))
+            handed = self._handed.wait(min(max(0.0, (next_ns - now) / 1e9), _IDLE_WAIT_S))
+            if self._stop.is_set():
+                return
+            now = self._clock.now_ns()
+            if handed:
+                self._handed.clear()
+            elif now < next_ns:
                 continue
             try:
-                self.send_due(now)
+                sent = self.send_due(now)
             except Exception:  # a bug: keep the other drones' setpoints going
                 logger.exception("radio hub %s: control step failed", self.dongle)
-            next_ns += self._period_ns
-            if next_ns <= now:
-                self.missed_cycles += (now - next_ns) // self._period_ns + 1
-                next_ns = now + self._period_ns
+                sent = 0
+            if not handed and sent:
+                self.missed_cycles += 1  # a repeat: no new setpoints came within the period
+            next_ns = now + (self._period_ns * 3 // 2 if handed else self._period_ns)
 
     def _reconnect_loop(self) -> None:
         while not self._stop.is_set():
@@ -301,18 +336,24 @@ class RadioHubs:
 
     # -- setpoints ------------------------------------------------------------------------------
 
-    def send_setpoints(self, setpoints: Mapping[str, Setpoint], now_ns: int) -> None:
+    def send_setpoints(self, setpoints: Mapping[str, Setpoint], now_ns: int,
+                       frame_ns: int | None = None) -> None:
         """Hand over the newest setpoints (``now_ns`` on the hubs' clock: a setpoint older than
-        ``max_setpoint_age_s`` is replaced by a hold); each hub's sender sends them every
-        control step until a high-level command takes the drone over."""
+        ``max_setpoint_age_s`` is replaced by a hold); each hub's sender sends them at once and
+        repeats them until new ones come or a high-level command takes the drone over.
+        ``frame_ns``: arrival of the mocap frame they come from (for the latency figures)."""
         by_hub: dict[RadioHub, dict[str, Setpoint]] = {}
         for name, sp in setpoints.items():
             by_hub.setdefault(self._hub(name), {})[name] = sp
         for hub, part in by_hub.items():
-            hub.hand(part, now_ns)
+            hub.hand(part, now_ns, frame_ns)
 
     def setpoint_stats(self) -> dict[str, SetpointStats]:
         return {n: s for hub in self.hubs.values() for n, s in hub.stats().items()}
+
+    def latency_samples_ns(self) -> dict[str, list[int]]:
+        """Per drone, the newest mocap frame → cflib send latencies (ns)."""
+        return {n: s for hub in self.hubs.values() for n, s in hub.latency_samples_ns().items()}
 
     # -- high-level operations (per drone or all connected) -------------------------------------
 
@@ -399,3 +440,10 @@ class RadioHubs:
 
     def __exit__(self, *_exc: object) -> None:
         self.close()
+
+
+def _quantile_ms(sorted_ns: Sequence[int], q: float) -> float | None:
+    """The ``q`` quantile (nearest rank) of sorted nanoseconds, in ms; None if empty."""
+    if not sorted_ns:
+        return None
+    return sorted_ns[min(len(sorted_ns) - 1, max(0, round(q * len(sorted_ns)) - 1))] / 1e6

@@ -209,7 +209,7 @@ drones:
 def test_a_broken_fleet_reports_exactly_its_problems_with_lines(folder: Path) -> None:
     assert problems(folder, BROKEN) == [
         "fleet.yaml:3 colour: unknown key 'colour'; allowed here: fileversion, name, arena, "
-        "field, mocap, radio, safety, recording, sensing, sim, defaults, drones",
+        "field, mocap, radio, safety, recording, sensing, station, sim, defaults, drones",
         "fleet.yaml:8 field.path: missing.npy: no such file",
         "fleet.yaml:14 defaults.altitude_m: altitude 2.0 m is not below the geofence ceiling "
         "safety.geofence.z_max_m = 1.5 m",

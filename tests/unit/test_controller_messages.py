@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 import struct
 import threading
 from collections.abc import Iterator
@@ -230,3 +231,25 @@ def test_child_stops_when_the_station_goes_away() -> None:
         thread.join(5.0)
         ans_station.close()
     assert not thread.is_alive()
+
+
+def test_split_messages_takes_whole_send_bytes_frames_and_keeps_a_partial_one() -> None:
+    reader, writer = Pipe(duplex=False)
+    try:
+        messages = [wire.encode_ready(1, 0, 0), *wire.encode_answers(
+            3, 0, 0, [(0, AgentController(PARAMS, SCALE, 0.0).step(random_view(9)))])]
+        for m in messages:
+            writer.send_bytes(m)
+        raw = b""
+        while reader.poll(0.5):
+            raw += os.read(reader.fileno(), 1 << 16)
+            if len(raw) >= sum(len(m) + 4 for m in messages):
+                break
+        buf = bytearray(raw[:-3])  # the last frame cut short
+        assert wire.split_messages(buf) == messages[:-1]
+        buf += raw[-3:]
+        assert wire.split_messages(buf) == messages[-1:]
+        assert buf == bytearray()
+    finally:
+        reader.close()
+        writer.close()
