@@ -88,6 +88,9 @@ class RadioConfig:
     """Attempts to bring a lost link back."""
     spare_dongles: tuple[int, ...] = ()
     """Crazyradio indices free for the packed position broadcast."""
+    estop_watchdog: bool = False
+    """Keep each drone's emergency-stop watchdog fed from arming on (it stops the motors 1 s
+    after the station goes silent, in any phase; the drones lock when the station closes)."""
 
 
 @dataclass(frozen=True)

@@ -87,6 +87,7 @@ class RadioSection(Section):
     connect_timeout_s: Annotated[float, Field(gt=0.0, le=120.0)] = 10.0
     reconnect_attempts: Annotated[int, Field(ge=0, le=20)] = 3
     spare_dongles: tuple[Annotated[int, Field(ge=0)], ...] = ()
+    estop_watchdog: bool = False
 
 
 class GeofenceSection(Section):

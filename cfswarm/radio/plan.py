@@ -35,6 +35,8 @@ PING_RATE_HZ = 10.0
 """cflib's latency ping, ``_ping_thread(interval=0.1)`` (``cflib/crazyflie/link_statistics.py``)."""
 PING_PACKETS = 2
 """Each ping is one packet up (request) and one down (echo)."""
+ESTOP_WATCHDOG_RATE_HZ = 4.0
+"""Keep-alives per drone with ``radio.estop_watchdog`` (the firmware's timeout is 1 s)."""
 EXTPOS_PER_BROADCAST = 4
 """Positions per packed extpos broadcast (firmware port 6 channel 2 EXT_POSITION_PACKED: 7 bytes
 each in a 30-byte payload; crazyflie-firmware PR #310). cflib has no sender for it; the drone is
@@ -74,10 +76,12 @@ class Traffic:
     extpos_broadcast: float
     telemetry: float
     ping: float
+    watchdog: float = 0.0
+    """Emergency-stop watchdog keep-alives (``radio.estop_watchdog``)."""
 
     def total(self, mode: ExtposMode) -> float:
         extpos = self.extpos_unicast if mode == "unicast" else self.extpos_broadcast
-        return self.setpoints + extpos + self.telemetry + self.ping
+        return self.setpoints + extpos + self.telemetry + self.ping + self.watchdog
 
 
 @dataclass(frozen=True)
@@ -170,14 +174,15 @@ def plan_radios(fleet: FleetConfig, extpos_mode: str | None = None) -> RadioPlan
             groups.setdefault(drone.link.dongle, []).append((drone, drone.link))
         else:
             others.append((drone.name, drone.uri))
+    watchdog_hz = ESTOP_WATCHDOG_RATE_HZ if fleet.radio.estop_watchdog else 0.0
     dongles = tuple(_plan_dongle(dongle, members, fleet.radio.extpos_rate_hz,
-                                 fleet.radio.telemetry_rate_hz, mode)
+                                 fleet.radio.telemetry_rate_hz, mode, watchdog_hz)
                     for dongle, members in groups.items())
     return RadioPlan(dongles=dongles, other_links=tuple(others))
 
 
 def _plan_dongle(dongle: str, members: list[tuple[DroneConfig, RadioUri]], extpos_hz: float,
-                 telemetry_hz: float, mode: str) -> DonglePlan:
+                 telemetry_hz: float, mode: str, watchdog_hz: float = 0.0) -> DonglePlan:
     links = [link for _, link in members]
     channels = _unique(link.channel for link in links)
     datarates = _unique(link.datarate for link in links)
@@ -189,6 +194,7 @@ def _plan_dongle(dongle: str, members: list[tuple[DroneConfig, RadioUri]], extpo
         extpos_broadcast=sum(math.ceil(k / EXTPOS_PER_BROADCAST) for k in per_channel) * extpos_hz,
         telemetry=n * telemetry_hz,
         ping=n * PING_RATE_HZ * PING_PACKETS,
+        watchdog=n * watchdog_hz,
     )
     ids_unique = all(
         len({link.address & 0xFF for link in links if link.channel == c}) == k

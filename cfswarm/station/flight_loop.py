@@ -5,10 +5,10 @@
 (:meth:`FlightLoop.carry_out`). A mission step starts the moment the bridge has built a frame's
 local views (at the control rate, phase-locked to the mocap frames; on a timer of 1.5 periods
 if no frame comes): due faults, those views → :meth:`ControllerPool.step` →
-:meth:`SafetySupervisor.update` (actions carried out) → :meth:`SafetySupervisor.limit_setpoints`
-→ hover setpoints (body-frame velocity, the drone's altitude, no yaw rate) to the hubs, which
-send them at once → headings back to the bridge. During takeoff and landing the same safety
-step runs without the controllers.
+:meth:`SafetySupervisor.limit_setpoints` → hover setpoints (body-frame velocity, the drone's
+altitude, no yaw rate) to the hubs, which send them at once → :meth:`SafetySupervisor.update`
+(actions carried out; its holds apply from the next step) → headings back to the bridge.
+During takeoff and landing the same safety step runs without the controllers.
 
 A drone the supervisor lands whose link is lost gets its ``land`` once the link is back (the
 firmware levels it out after 0.5 s without setpoints and stops its motors after 2 s meanwhile).
@@ -96,6 +96,8 @@ class FlightLoop:
         self.mission_s = 0.0
         self.took_off: tuple[str, ...] = ()
         self._control_steps = 0
+        self._holds: set[str] = set()
+        """The drones the last safety step asked to hold (hover at their last safe velocity)."""
 
     # --- the phases ------------------------------------------------------------------------
 
@@ -103,6 +105,11 @@ class FlightLoop:
         """Arm, take off, fly the mission, and always land what is up and disarm."""
         try:
             self.log.phase("arm", "arming")
+            if self.fleet.radio.estop_watchdog:
+                self.hubs.feed_watchdogs()
+                self.log.event("safety.estop_watchdog", "emergency-stop watchdog fed from now "
+                               "on: a drone that hears nothing from the station for 1 s stops "
+                               "its motors, in every phase (it locks when the station closes)")
             self.hubs.arm(True)
             if not self._wait(lambda: all("can_fly" in t.supervisor_flags
                                           for t in self.hubs.telemetry().values()), ARM_WAIT_S):
@@ -203,8 +210,11 @@ class FlightLoop:
         warm_up = self._control_steps <= WARM_UP_STEPS
         result = self.pool.step(views, now, deadline_s=(0.9 / self.fleet.controller.rate_hz
                                                         if warm_up else None))
-        holds = self._monitor(result)
-        flying = [n for n, p in self.phase.items() if p == "flying"]
+        # What must come before the hand-over: the setpoint limits (geofence, separation,
+        # collision course) on this step's setpoints. The safety step on the observations
+        # (battery, mocap, link, controllers) follows it, and the holds it asks for apply from
+        # the next step on, 1/rate later; its landings and stops it carries out at once.
+        holds = self._holds
         positions = positions_of(self.bridge)
         airborne = {n: p for n, p in positions.items()
                     if p is not None and self.phase.get(n) in AIRBORNE}
@@ -227,6 +237,7 @@ class FlightLoop:
             setpoints[name] = (vx, vy, self.drones[name].altitude_m, 0.0)
         self.hubs.send_setpoints(setpoints, now,
                                  update.frame.arrival_ns if update is not None else None)
+        self._holds = self._monitor(result)
         self.bridge.share_headings(result.headings())
         for name, view in views.items():
             if view is not None:

@@ -55,6 +55,9 @@ __all__ = ["ConnectReport", "RadioError", "RadioHub", "RadioHubs", "SetpointStat
 
 logger = logging.getLogger(__name__)
 
+KEEPALIVE_PERIOD_NS = 250_000_000
+"""Emergency-stop watchdog keep-alive period: four chances within the firmware's 1 s timeout
+(``DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT``, firmware ``src/modules/src/supervisor.c``)."""
 LATENCY_SAMPLES = 4096
 """Frame → cflib latencies kept per drone (about 3.4 minutes at 20 Hz)."""
 NON_RADIO_HUB = "udp"
@@ -107,6 +110,10 @@ class RadioHub:
         self._threads: list[threading.Thread] = []
         self.cycles = 0
         self.missed_cycles = 0
+        self._watchdogs: set[str] = set()
+        self._next_keepalive_ns = 2**62
+        self.keepalives = 0
+        """Emergency-stop watchdog keep-alives sent (all drones of the hub)."""
         for link in self.links.values():
             link.cf.connection_lost.add_callback(lambda _uri, _msg: self._wake.set())
 
@@ -227,6 +234,9 @@ class RadioHub:
             if self._stop.is_set():
                 return
             now = self._clock.now_ns()
+            if now >= self._next_keepalive_ns:
+                self._feed_watchdogs()
+                self._next_keepalive_ns = now + KEEPALIVE_PERIOD_NS
             if handed:
                 self._handed.clear()
             elif now < next_ns:
@@ -239,6 +249,30 @@ class RadioHub:
             if not handed and sent:
                 self.missed_cycles += 1  # a repeat: no new setpoints came within the period
             next_ns = now + (self._period_ns * 3 // 2 if handed else self._period_ns)
+
+    def feed_watchdogs(self, names: Iterable[str]) -> None:
+        """From now until :meth:`close`, feed these drones' emergency-stop watchdog
+        (``cf.supervisor.send_emergency_stop_watchdog``, every :data:`KEEPALIVE_PERIOD_NS`)."""
+        with self._mail_lock:
+            self._watchdogs.update(n for n in names if n in self.links)
+        self._next_keepalive_ns = 0  # the first keep-alive at the sender's next wake-up
+        self._handed.set()
+
+    def _feed_watchdogs(self) -> None:
+        with self._mail_lock:
+            names = list(self._watchdogs)
+        for name in names:
+            link = self.links.get(name)
+            if link is None or not link.connected:
+                continue
+            with self.io_lock:
+                try:
+                    link.cf.supervisor.send_emergency_stop_watchdog()
+                    self.keepalives += 1
+                except Exception as exc:  # counted like a failed setpoint, never fatal
+                    counts = self._counts[name]
+                    counts.errors += 1
+                    counts.last_error = f"{type(exc).__name__}: {exc}"
 
     def _reconnect_loop(self) -> None:
         while not self._stop.is_set():
@@ -350,6 +384,13 @@ class RadioHubs:
 
     def setpoint_stats(self) -> dict[str, SetpointStats]:
         return {n: s for hub in self.hubs.values() for n, s in hub.stats().items()}
+
+    def feed_watchdogs(self, drones: Iterable[str] | None = None) -> None:
+        """Feed the emergency-stop watchdog of ``drones`` (default: every connected one) from
+        now until :meth:`close`: a station that goes silent then stops them within 1 s."""
+        names = list(self._hub_of) if drones is None else list(drones)
+        for hub in self.hubs.values():
+            hub.feed_watchdogs(n for n in names if self._hub_of.get(n) is hub)
 
     def latency_samples_ns(self) -> dict[str, list[int]]:
         """Per drone, the newest mocap frame → cflib send latencies (ns)."""

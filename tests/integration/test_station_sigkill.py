@@ -18,6 +18,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -34,11 +35,13 @@ from cfswarm.record import open_recording, recover
 DRONES = 3
 WATCHDOG_STOP_S = 2.0
 """Firmware COMMANDER_WDT_TIMEOUT_SHUTDOWN: motors stop 2 s after the last setpoint."""
+ESTOP_WATCHDOG_S = 1.0
+"""Firmware DEFAULT_EMERGENCY_STOP_WATCHDOG_TIMEOUT (supervisor.c)."""
 MARGIN_S = 1.0
 BASE_PORT = 19950
 
 
-def fleet_text(field: str, qtm_port: int, folder: Path) -> str:
+def fleet_text(field: str, qtm_port: int, folder: Path, radio: str = "") -> str:
     drones = "".join(
         f"  - {{name: cf{i}, uri: 'udp://127.0.0.1:{BASE_PORT + i}', "
         f"start_m: [{-1.0 + 1.0 * i}, 0.0]}}\n" for i in range(DRONES))
@@ -48,6 +51,7 @@ def fleet_text(field: str, qtm_port: int, folder: Path) -> str:
             f"field: {{path: {field}}}\n"
             f"mocap: {{type: qualisys, host: 127.0.0.1, port: {qtm_port}}}\n"
             f"recording: {{folder: {folder}}}\n"
+            + (f"radio: {{{radio}}}\n" if radio else "") +
             "defaults: {altitude_m: 0.5}\n"
             "drones:\n" + drones)
 
@@ -72,10 +76,23 @@ def wait_for_line(proc: subprocess.Popen[str], prefix: str, timeout_s: float) ->
     return lines
 
 
-@pytest.mark.slow
-def test_sigkill_of_the_station_stops_every_drone_by_its_own_watchdog(tmp_path: Path) -> None:
+@dataclass
+class Killed:
+    """What a station killed with SIGKILL left behind."""
+
+    stopped_after_s: dict[str, float]
+    """Drone URI → seconds from the kill to its motors stopping (within the observation)."""
+    at_kill: list[VehicleState]
+    record: Path
+
+
+def fly_and_kill(tmp_path: Path, kill_on: str, run_s: float, observe_s: float,
+                 radio: str = "") -> Killed:
+    """Fly the station in a subprocess, SIGKILL it ``run_s`` after its ``kill_on`` line, and
+    watch the emulated drones for ``observe_s``."""
     np.save(tmp_path / "ramp.npy", np.tile(np.linspace(0.0, 255.0, 65), (40, 1)))
-    probe_fleet = parse_fleet(fleet_text("ramp.npy", 22223, tmp_path), tmp_path / "probe.yaml")
+    probe_fleet = parse_fleet(fleet_text("ramp.npy", 22223, tmp_path, radio),
+                              tmp_path / "probe.yaml")
     uris = [d.uri for d in probe_fleet.drones]
     with mock_radio(probe_fleet, clock=RealClock(), dongles=0, arming_required=True) as world:
         server = UdpMockServer(world.world, base_port=BASE_PORT)
@@ -87,7 +104,8 @@ def test_sigkill_of_the_station_stops_every_drone_by_its_own_watchdog(tmp_path: 
             with serve_in_thread([f"cf{i}" for i in range(DRONES)], truth_scenario(truth),
                                  QtmServerOptions(rate_hz=100.0)) as qtm:
                 fleet_file = tmp_path / "fleet.yaml"
-                fleet_file.write_text(fleet_text("ramp.npy", qtm.port, tmp_path / "flights"))
+                fleet_file.write_text(fleet_text("ramp.npy", qtm.port, tmp_path / "flights",
+                                                 radio))
                 record = tmp_path / "killed.mcap"
                 station = subprocess.Popen(
                     [sys.executable, "-m", "cfswarm.cli", "fly", str(fleet_file), "--duration",
@@ -95,16 +113,14 @@ def test_sigkill_of_the_station_stops_every_drone_by_its_own_watchdog(tmp_path: 
                      str(tmp_path / "toc")],
                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                 try:
-                    lines = wait_for_line(station, "phase.mission", timeout_s=60.0)
-                    if not (lines and lines[-1].startswith("phase.mission")):
+                    lines = wait_for_line(station, kill_on, timeout_s=60.0)
+                    if not (lines and lines[-1].startswith(kill_on)):
                         station.kill()
                         _, err = station.communicate(timeout=5.0)
-                        raise AssertionError(f"the station did not reach the mission: {lines} "
+                        raise AssertionError(f"the station did not reach {kill_on}: {lines} "
                                              f"{err}")
-                    flying = [world.drone(u).state for u in uris]
-                    assert all(s.motors_running and s.position_m[2] > 0.3 for s in flying), \
-                        [(s.supervisor_state, s.position_m) for s in flying]
-                    time.sleep(1.5)  # a little of the mission, and a flush of the recording
+                    time.sleep(run_s)  # a little of the phase, and a flush of the recording
+                    at_kill = [world.drone(u).state for u in uris]
                     station.send_signal(signal.SIGKILL)
                     killed_at = time.monotonic()
                     station.wait(timeout=5.0)
@@ -113,7 +129,7 @@ def test_sigkill_of_the_station_stops_every_drone_by_its_own_watchdog(tmp_path: 
                         station.kill()
                     station.communicate(timeout=5.0)
                 stopped_after: dict[str, float] = {}
-                deadline = killed_at + WATCHDOG_STOP_S + MARGIN_S
+                deadline = killed_at + observe_s
                 while time.monotonic() < deadline and len(stopped_after) < DRONES:
                     for uri in uris:
                         if uri not in stopped_after and not world.drone(uri).state.motors_running:
@@ -121,12 +137,39 @@ def test_sigkill_of_the_station_stops_every_drone_by_its_own_watchdog(tmp_path: 
                     threading.Event().wait(0.02)
         finally:
             server.stop()
-    assert set(stopped_after) == set(uris), f"still running after {WATCHDOG_STOP_S + MARGIN_S} s"
+    return Killed(stopped_after, at_kill, record)
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_station_stops_every_drone_by_its_own_watchdog(tmp_path: Path) -> None:
+    killed = fly_and_kill(tmp_path, "phase.mission", 1.5, WATCHDOG_STOP_S + MARGIN_S)
+    assert all(s.motors_running and s.position_m[2] > 0.3 for s in killed.at_kill), \
+        [(s.supervisor_state, s.position_m) for s in killed.at_kill]
+    stopped_after = killed.stopped_after_s
+    assert len(stopped_after) == DRONES, f"still running after {WATCHDOG_STOP_S + MARGIN_S} s"
     assert all(0.4 <= t <= WATCHDOG_STOP_S + MARGIN_S for t in stopped_after.values()), \
         stopped_after
     fixed = tmp_path / "recovered.mcap"
-    counts = recover(record, fixed)
+    counts = recover(killed.record, fixed)
     assert not counts.complete and counts.messages > 0
     recording = open_recording(fixed)
     kinds = [e.value.kind for e in recording.events()]
     assert "phase.mission" in kinds and math.isfinite(recording.end_ns)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("watchdog", [True, False])
+def test_a_station_killed_during_takeoff_needs_the_estop_watchdog(tmp_path: Path,
+                                                                  watchdog: bool) -> None:
+    """During a high-level takeoff no setpoint streams, so the commander's watchdog cannot see
+    the station die: without ``radio.estop_watchdog`` the drones finish the takeoff and hover;
+    with it they stop within the firmware's 1 s (plus one keep-alive period)."""
+    bound_s = ESTOP_WATCHDOG_S + 0.25 + MARGIN_S
+    killed = fly_and_kill(tmp_path, "phase.takeoff", 0.5, bound_s,
+                          radio="estop_watchdog: true" if watchdog else "")
+    assert all(s.motors_running for s in killed.at_kill)
+    if watchdog:
+        assert len(killed.stopped_after_s) == DRONES, f"still running after {bound_s} s"
+        assert all(t <= bound_s for t in killed.stopped_after_s.values())
+    else:
+        assert killed.stopped_after_s == {}, killed.stopped_after_s

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -137,3 +138,12 @@ def test_json_is_one_serialisable_object(folder: Path) -> None:
 def test_budgets() -> None:
     assert [budget_pps(k, False) for k in range(4)] == [1000, 300, 175, 121]
     assert [budget_pps(k, True) for k in range(4)] == [200, 200, 175, 121]
+
+
+def test_the_estop_watchdog_costs_four_packets_per_drone(folder: Path) -> None:
+    without = plan_radios(fleet(folder, uris(0, 80, 3), extpos=20)).dongles[0]
+    on = fleet(folder, uris(0, 80, 3), extpos=20)
+    on = dataclasses.replace(on, radio=dataclasses.replace(on.radio, estop_watchdog=True))
+    with_watchdog = plan_radios(on).dongles[0]
+    assert with_watchdog.traffic.watchdog == 12
+    assert with_watchdog.unicast_pps == without.unicast_pps + 12
