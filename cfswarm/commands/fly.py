@@ -61,6 +61,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no live view: print a line per phase and warning")
     parser.add_argument("--mock-off", action="append", default=[], metavar="NAME",
                         help="with --mock: this emulated drone is switched off (repeatable)")
+    parser.add_argument("--view", action="store_true",
+                        help="stream the flight live to a Rerun viewer started here (needs a "
+                        "display), in the replay's layout")
+    parser.add_argument("--view-url", metavar="URL",
+                        help="stream the flight live to a Rerun viewer running at URL "
+                        "(rerun+http://HOST:9876/proxy), e.g. on another machine")
+    parser.add_argument("--view-save", type=Path, metavar="PATH.rrd",
+                        help="also write the live stream to this .rrd file")
     parser.add_argument("--toc-cache", type=Path, metavar="DIR",
                         help="cflib's TOC cache folder (default: recording.folder/.toc-cache)")
 
@@ -72,14 +80,25 @@ def run(args: argparse.Namespace) -> int:
     if isinstance(args.require, int) and args.require > len(fleet.drones):
         raise UsageError(f"--require {args.require}: the fleet has {len(fleet.drones)} drones",
                          prog=PROG)
+    view = args.view_url if args.view_url is not None else ("" if args.view else None)
+    _check_view(view, args.view_save)
     options = FlightOptions(mock=args.mock, duration_s=args.duration, faults=args.faults,
                             record_path=args.record, require=args.require, live=args.live,
                             command_line=["cfswarm", *sys.argv[1:]], cache_dir=args.toc_cache,
-                            mock_off=args.mock_off)
+                            mock_off=args.mock_off, view=view, view_save=args.view_save)
     with _quiet_cflib():
         outcome = Flight(fleet, options).run()
     print(flight_exit_line(outcome), file=sys.stderr if outcome.exit_code else sys.stdout)
     return outcome.exit_code
+
+
+def _check_view(view: str | None, save: Path | None) -> None:
+    if view is not None and view != "" and "://" not in view:
+        raise UsageError(f"--view-url {view}: not a Rerun viewer URL "
+                         "(rerun+http://HOST:9876/proxy)", prog=PROG)
+    if save is not None and (save.is_dir() or not save.parent.is_dir()):
+        raise UsageError(f"--view-save {save}: give a file name in an existing folder, such as "
+                         "flight.rrd", prog=PROG)
 
 
 @contextmanager

@@ -37,8 +37,23 @@ def pose_age(name: str) -> str:
     return f"{MOCAP_PLOTS}/pose_age_ms/{name}"
 
 
+def battery(name: str) -> str:
+    """The drone's battery voltage series (V)."""
+    return f"{BATTERY_PLOTS}/{name}"
+
+
+def link(name: str) -> str:
+    """The drone's link quality series (%)."""
+    return f"{LINK_PLOTS}/{name}"
+
+
+def swarm(metric: str) -> str:
+    """One of ``SWARM_SERIES``."""
+    return f"{SWARM_PLOTS}/{metric}"
+
+
 def blueprint() -> rrb.Blueprint:
-    """The default layout of a replay."""
+    """The default layout of a replay (and of a live flight)."""
     plots = rrb.Vertical(
         rrb.TimeSeriesView(origin=SWARM_PLOTS, name="swarm metrics"),
         rrb.TimeSeriesView(origin=BATTERY_PLOTS, name="battery (V)"),

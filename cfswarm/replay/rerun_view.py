@@ -8,6 +8,9 @@ trail, links to its neighbours (from its recorded local views) and the vectors p
 setpoints; under ``/plots`` the swarm metrics, battery, link quality, mocap rate and pose age;
 under ``/log`` the events. Everything goes out as columns (``send_columns``), whole-flight at once,
 or in slices paced against a clock for a live viewer.
+
+The static scene, the series styles, the arrow scales and the event text are public functions:
+the live view of a flight (:mod:`cfswarm.replay.rerun_live`) draws with the same ones.
 """
 
 from __future__ import annotations
@@ -19,10 +22,12 @@ from dataclasses import dataclass
 import numpy as np
 import pyarrow as pa  # type: ignore[import-untyped, unused-ignore]
 import rerun as rr
-from rerun.components import LineStrip3DBatch
+from rerun.components import LineStrip3DBatch, TextLogLevel
 
+from cfswarm.arena import Arena
 from cfswarm.clock import Clock, RealClock
 from cfswarm.field import ScalarField
+from cfswarm.record import messages as msg
 from cfswarm.record.reader import Recording
 from cfswarm.replay import blueprint as bp
 from cfswarm.replay import flight as fl
@@ -90,9 +95,16 @@ def write_rerun(recording: Recording, stream: rr.RecordingStream, *, speed: floa
 def _send(stream: rr.RecordingStream, col: _Column, i: int, j: int, t0_ns: int) -> None:
     if j <= i:
         return
-    times = (col.t_ns[i:j] - t0_ns).astype("timedelta64[ns]")
-    stream.send_columns(col.path, indexes=[rr.TimeColumn(bp.TIMELINE, duration=times)],
-                        columns=col.make(i, j))
+    send_rows(stream, col.path, col.t_ns[i:j], t0_ns, col.make(i, j))
+
+
+def send_rows(stream: rr.RecordingStream, path: str, t_ns: np.ndarray, t0_ns: int,
+              columns: rr.ComponentColumnList) -> None:
+    """Rows at log times ``t_ns`` (flight clock) on the ``flight_time`` timeline: the duration
+    since ``t0_ns``."""
+    times = (np.asarray(t_ns, dtype=np.int64) - t0_ns).astype("timedelta64[ns]")
+    stream.send_columns(path, indexes=[rr.TimeColumn(bp.TIMELINE, duration=times)],
+                        columns=columns)
 
 
 def _paced(stream: rr.RecordingStream, columns: list[_Column], t0_ns: int, speed: float,
@@ -111,51 +123,86 @@ def _paced(stream: rr.RecordingStream, columns: list[_Column], t0_ns: int, speed
         clock.sleep_until(wall0_ns + round((w_end - t0_ns) / speed))
 
 
-# --- static ------------------------------------------------------------------------------------
+# --- static (shared with the live view, cfswarm.replay.rerun_live) ----------------------------
 
 def drone_colour(index: int) -> tuple[int, int, int]:
     r, g, b = _PALETTE[index % len(_PALETTE)].tolist()
     return (r, g, b)
 
 
-def _log_static(stream: rr.RecordingStream, flight: fl.Flight) -> None:
+def log_world(stream: rr.RecordingStream) -> None:
+    """``/world`` is right-handed, z up (the arena frame)."""
     stream.log(bp.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+
+def log_arena(stream: rr.RecordingStream, a: Arena) -> None:
+    """The arena walls as a white line loop on the floor."""
+    loop = [(a.x_min, a.y_min, 0.0), (a.x_max, a.y_min, 0.0), (a.x_max, a.y_max, 0.0),
+            (a.x_min, a.y_max, 0.0), (a.x_min, a.y_min, 0.0)]
+    stream.log(bp.ARENA, rr.LineStrips3D([loop], colors=[(255, 255, 255)], radii=[0.01]),
+               static=True)
+
+
+def log_field(stream: rr.RecordingStream, field: ScalarField) -> None:
+    stream.log(bp.FIELD, field_mesh(field), static=True)
+
+
+def log_drone(stream: rr.RecordingStream, index: int, name: str) -> None:
+    """The drone's label, colour (``drone_colour(index)``) and size, and the styles of its
+    heading, velocity, trail, links and vectors."""
+    colour = drone_colour(index)
+    path = bp.drone(name)
+    stream.log(path, rr.Points3D.from_fields(labels=[name], colors=[colour],
+                                             radii=[DRONE_RADIUS_M], show_labels=True),
+               static=True)
+    stream.log(f"{path}/heading", rr.Arrows3D.from_fields(colors=[colour]), static=True)
+    stream.log(f"{path}/velocity", rr.Arrows3D.from_fields(colors=[(200, 200, 200)]),
+               static=True)
+    stream.log(f"{path}/trail", rr.LineStrips3D.from_fields(colors=[colour], radii=[0.005]),
+               static=True)
+    stream.log(f"{path}/links", rr.LineStrips3D.from_fields(colors=[(160, 160, 160)],
+                                                            radii=[0.004]), static=True)
+    for key, short in bp.VECTOR_PATHS.items():
+        stream.log(f"{path}/vectors/{short}",
+                   rr.Arrows3D.from_fields(colors=[_VECTOR_COLOURS[key]]), static=True)
+
+
+def log_series(stream: rr.RecordingStream, path: str, name: str,
+               colour: tuple[int, int, int] | None = None) -> None:
+    """The style of one plotted series (its legend name; a drone's series in its colour)."""
+    lines = rr.SeriesLines(names=[name]) if colour is None else rr.SeriesLines(
+        colors=[colour], names=[name])
+    stream.log(path, lines, static=True)
+
+
+def log_swarm_series(stream: rr.RecordingStream) -> None:
+    for metric in bp.SWARM_SERIES:
+        log_series(stream, bp.swarm(metric), metric)
+
+
+def log_mocap_rate_series(stream: rr.RecordingStream) -> None:
+    log_series(stream, bp.MOCAP_RATE, "mocap rate (Hz)")
+
+
+def _log_static(stream: rr.RecordingStream, flight: fl.Flight) -> None:
+    log_world(stream)
     if flight.arena is not None:
-        a = flight.arena
-        loop = [(a.x_min, a.y_min, 0.0), (a.x_max, a.y_min, 0.0), (a.x_max, a.y_max, 0.0),
-                (a.x_min, a.y_max, 0.0), (a.x_min, a.y_min, 0.0)]
-        stream.log(bp.ARENA, rr.LineStrips3D([loop], colors=[(255, 255, 255)], radii=[0.01]),
-                   static=True)
+        log_arena(stream, flight.arena)
     if flight.field is not None:
-        stream.log(bp.FIELD, field_mesh(flight.field), static=True)
+        log_field(stream, flight.field)
     for i, name in enumerate(flight.drones):
-        colour = drone_colour(i)
-        path = bp.drone(name)
-        stream.log(path, rr.Points3D.from_fields(labels=[name], colors=[colour],
-                                                 radii=[DRONE_RADIUS_M], show_labels=True),
-                   static=True)
-        stream.log(f"{path}/heading", rr.Arrows3D.from_fields(colors=[colour]), static=True)
-        stream.log(f"{path}/velocity", rr.Arrows3D.from_fields(colors=[(200, 200, 200)]),
-                   static=True)
-        stream.log(f"{path}/trail", rr.LineStrips3D.from_fields(colors=[colour], radii=[0.005]),
-                   static=True)
-        stream.log(f"{path}/links", rr.LineStrips3D.from_fields(colors=[(160, 160, 160)],
-                                                                radii=[0.004]), static=True)
-        for key, short in bp.VECTOR_PATHS.items():
-            stream.log(f"{path}/vectors/{short}",
-                       rr.Arrows3D.from_fields(colors=[_VECTOR_COLOURS[key]]), static=True)
+        log_drone(stream, i, name)
         keys = flight.telemetry.get(name, {})
-        plots = [f"{plot}/{name}" for plot, names in ((bp.BATTERY_PLOTS, ser.BATTERY_KEYS),
-                                                      (bp.LINK_PLOTS, ser.LINK_KEYS))
+        plots = [path(name) for path, names in ((bp.battery, ser.BATTERY_KEYS),
+                                                (bp.link, ser.LINK_KEYS))
                  if ser.first_key(keys, names) is not None]
         if name in flight.views and name in flight.poses:
             plots.append(bp.pose_age(name))
         for plot in plots:  # only series that will have data: no empty plots
-            stream.log(plot, rr.SeriesLines(colors=[colour], names=[name]), static=True)
-    for metric in bp.SWARM_SERIES:
-        stream.log(f"{bp.SWARM_PLOTS}/{metric}", rr.SeriesLines(names=[metric]), static=True)
+            log_series(stream, plot, name, drone_colour(i))
+    log_swarm_series(stream)
     if len(flight.mocap_t_ns) > 1:
-        stream.log(bp.MOCAP_RATE, rr.SeriesLines(names=["mocap rate (Hz)"]), static=True)
+        log_mocap_rate_series(stream)
 
 
 def field_mesh(field: ScalarField) -> rr.Mesh3D:
@@ -208,13 +255,13 @@ def _columns(flight: fl.Flight) -> list[_Column]:
             out.append(_scalars(bp.pose_age(name), ser.pose_age_ms(poses, views.t_ns)))
     m = ser.swarm_metrics(flight)
     for metric in bp.SWARM_SERIES:
-        out.append(_scalars(f"{bp.SWARM_PLOTS}/{metric}",
+        out.append(_scalars(bp.swarm(metric),
                             ser.finite(fl.Series(m.t_ns, getattr(m, metric)))))
     for name, keys in flight.telemetry.items():
-        for plot, names in ((bp.BATTERY_PLOTS, ser.BATTERY_KEYS), (bp.LINK_PLOTS, ser.LINK_KEYS)):
+        for plot, names in ((bp.battery, ser.BATTERY_KEYS), (bp.link, ser.LINK_KEYS)):
             found = ser.first_key(keys, names)
             if found is not None:
-                out.append(_scalars(f"{plot}/{name}", ser.finite(found)))
+                out.append(_scalars(plot(name), ser.finite(found)))
     if len(flight.mocap_t_ns) > 1:
         out.append(_scalars(bp.MOCAP_RATE, ser.mocap_rate_hz(flight.mocap_t_ns)))
     out.append(_text_log(flight))
@@ -235,27 +282,39 @@ def _arrows(path: str, t_ns: np.ndarray, origins: np.ndarray, vectors: np.ndarra
                                                                 vectors=vectors[i:j]))
 
 
-def _flat(xy: np.ndarray) -> np.ndarray:
+def flat(xy: np.ndarray) -> np.ndarray:
     """(n, 2) → (n, 3) with z = 0."""
     return np.column_stack([xy, np.zeros(len(xy))])
+
+
+def heading_arrows(heading_rad: np.ndarray) -> np.ndarray:
+    """(n,) headings → (n, 3) heading arrows (HEADING_ARROW_M long, in the floor plane)."""
+    return HEADING_ARROW_M * flat(np.column_stack([np.cos(heading_rad), np.sin(heading_rad)]))
+
+
+def velocity_arrows(velocity_m_s: np.ndarray) -> np.ndarray:
+    """(n, 2) velocities → (n, 3) arrows."""
+    return VELOCITY_ARROW_S * flat(velocity_m_s)
+
+
+def vector_arrows(vectors: np.ndarray) -> np.ndarray:
+    """(n, 2) unitless vectors p, h, r or f → (n, 3) arrows."""
+    return VECTOR_ARROW_M * flat(vectors)
 
 
 def _setpoint_arrows(path: str, poses: fl.PoseTrack, sp: fl.SetpointTrack) -> list[_Column]:
     """Heading, velocity and p, h, r, f from the drone's latest pose at each setpoint."""
     keep, origins = ser.positions_at(poses, sp.t_ns)
     t = sp.t_ns[keep]
-    heading = sp.heading_rad[keep]
-    out = [_arrows(f"{path}/heading", t, origins,
-                   HEADING_ARROW_M * _flat(np.column_stack([np.cos(heading), np.sin(heading)]))),
-           _arrows(f"{path}/velocity", t, origins,
-                   VELOCITY_ARROW_S * _flat(sp.velocity_m_s[keep]))]
+    out = [_arrows(f"{path}/heading", t, origins, heading_arrows(sp.heading_rad[keep])),
+           _arrows(f"{path}/velocity", t, origins, velocity_arrows(sp.velocity_m_s[keep]))]
     for key, short in bp.VECTOR_PATHS.items():
         out.append(_arrows(f"{path}/vectors/{short}", t, origins,
-                           VECTOR_ARROW_M * _flat(sp.vectors[key][keep])))
+                           vector_arrows(sp.vectors[key][keep])))
     return out
 
 
-def _strips(points_m: np.ndarray, offsets: np.ndarray) -> pa.ListArray:
+def strips_array(points_m: np.ndarray, offsets: np.ndarray) -> pa.ListArray:
     """Strips as an Arrow array of Rerun's own type: strip k is points[offsets[k]:offsets[k+1]].
 
     Rerun converts a list of numpy strips one by one (~20 µs each); this is one array.
@@ -272,9 +331,9 @@ def _links(path: str, poses: fl.PoseTrack, views: fl.ViewTrack) -> _Column:
     row_of = np.repeat(np.arange(len(views.t_ns)), views.counts)
     counts = views.counts[keep]
     starts = np.repeat(origins, counts, axis=0)
-    ends = starts + _flat(views.offsets_m[keep[row_of]])
-    segments = _strips(np.stack([starts, ends], axis=1).reshape(-1, 3),
-                       np.arange(0, 2 * len(starts) + 1, 2))
+    ends = starts + flat(views.offsets_m[keep[row_of]])
+    segments = strips_array(np.stack([starts, ends], axis=1).reshape(-1, 3),
+                            np.arange(0, 2 * len(starts) + 1, 2))
     first = np.concatenate([[0], np.cumsum(counts)])
 
     def make(i: int, j: int) -> rr.ComponentColumnList:
@@ -297,7 +356,7 @@ def _trail(path: str, poses: fl.PoseTrack) -> _Column:
     index = np.concatenate([np.append(sample[a:b], n) for a, b, n in zip(
         lo.tolist(), hi.tolist(), now.tolist(), strict=True)])
     offsets = np.concatenate([[0], np.cumsum(hi - lo + 1)])
-    strips = _strips(poses.positions_m[index], offsets)
+    strips = strips_array(poses.positions_m[index], offsets)
 
     def make(i: int, j: int) -> rr.ComponentColumnList:
         return rr.LineStrips3D.columns(strips=strips.slice(i, j - i))
@@ -305,10 +364,21 @@ def _trail(path: str, poses: fl.PoseTrack) -> _Column:
     return _Column(path, times, make)
 
 
+def event_text(event: msg.Event) -> str:
+    """``[kind] drone: message`` (no drone: ``[kind] message``)."""
+    if event.drone:
+        return f"[{event.kind}] {event.drone}: {event.message}"
+    return f"[{event.kind}] {event.message}"
+
+
+def event_level(level: str) -> TextLogLevel:
+    """The Rerun text-log level of a recorder event level (unknown levels: INFO)."""
+    return _LEVELS.get(level, rr.TextLogLevel.INFO)
+
+
 def _text_log(flight: fl.Flight) -> _Column:
     t = np.array([e[0] for e in flight.events], dtype=np.int64)
-    texts = [f"[{e.kind}] {e.drone}: {e.message}" if e.drone else f"[{e.kind}] {e.message}"
-             for _, e in flight.events]
-    levels = [_LEVELS[e.level] for _, e in flight.events]
+    texts = [event_text(e) for _, e in flight.events]
+    levels = [event_level(e.level) for _, e in flight.events]
     return _Column(bp.LOG, t, lambda i, j: rr.TextLog.columns(text=texts[i:j],
                                                               level=levels[i:j]))

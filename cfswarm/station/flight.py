@@ -45,6 +45,7 @@ from cfswarm.station.fault_plan import FaultPlan
 from cfswarm.station.flight_events import EventLog, FlightOutcome
 from cfswarm.station.flight_faults import FaultInjector
 from cfswarm.station.flight_loop import FlightLoop, positions_of, yaws_of
+from cfswarm.station.flight_sinks import FlightSink, RecorderTee
 from cfswarm.station.flight_view import FlightView
 from cfswarm.station.preflight import PreflightState, preflight
 from cfswarm.station.radio_connect import Require, SetpointStats
@@ -90,6 +91,10 @@ class FlightOptions:
     mock_off: Sequence[str] = ()
     """With ``mock``: these drones are switched off before connecting."""
     pool_start_method: str | None = None
+    view: str | None = None
+    """Stream the flight live to Rerun: None no, "" spawn a viewer here, else the viewer's URL."""
+    view_save: Path | None = None
+    """Also write the live stream to this ``.rrd`` file."""
 
 
 class Flight:
@@ -187,8 +192,8 @@ class Flight:
         if self.options.mock:
             world = stack.enter_context(self._mock_world())
             self.outcome.world = world
-        recorder = self._open_recorder()
-        stack.callback(recorder.close)
+        recorder = RecorderTee(self._open_recorder(), self._open_views())
+        stack.callback(recorder.close)  # the live views first, then the recording
         self.log.recorder = recorder
         recorder.field_and_arena(self.clock.now_ns(), fleet.field, fleet.arena)
         self.log.view = FlightView(fleet, self.options.live, self.options.mock, self.log.out)
@@ -273,6 +278,32 @@ class Flight:
         self.outcome.recording = Path(path)
         return recorder
 
+    def _open_views(self) -> list[FlightSink]:
+        """The live Rerun views asked for; one that cannot start is one line, and the flight
+        goes on without it (it is recorded)."""
+        options = self.options
+        if options.view is None and options.view_save is None:
+            return []
+        from cfswarm.replay.rerun_live import LiveRerun, ViewerError
+
+        name = self.outcome.recording.name if self.outcome.recording else self.fleet.name
+        openers: list[Callable[[], LiveRerun]] = []
+        if options.view == "":
+            openers.append(lambda: LiveRerun.spawn(self.fleet, recording_name=name))
+        elif options.view is not None:
+            url = options.view
+            openers.append(lambda: LiveRerun.connect(self.fleet, url, recording_name=name))
+        if options.view_save is not None:
+            save = options.view_save
+            openers.append(lambda: LiveRerun.to_file(self.fleet, save, recording_name=name))
+        views: list[FlightSink] = []
+        for open_view in openers:  # each on its own: a viewer that fails leaves the .rrd
+            try:
+                views.append(open_view())
+            except ViewerError as exc:
+                self.log.out(f"cfswarm fly: {exc}")
+        return views
+
     def _cache_dir(self) -> Path:
         folder = self.options.cache_dir or self.fleet.recording.folder / ".toc-cache"
         try:
@@ -313,7 +344,7 @@ class Flight:
         stack.callback(halt)
 
     @staticmethod
-    def _record_frame(recorder: Recorder, update: BridgeUpdate) -> None:
+    def _record_frame(recorder: FlightSink, update: BridgeUpdate) -> None:
         recorder.mocap_frame(update.frame)
         recorder.poses(update.frame.arrival_ns, update.tracked)
 

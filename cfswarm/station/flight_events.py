@@ -13,8 +13,8 @@ from pathlib import Path
 
 from cfswarm.clock import Clock
 from cfswarm.mock import MockRadio
-from cfswarm.record import Recorder
 from cfswarm.record.messages import Level
+from cfswarm.station.flight_sinks import FlightSink
 from cfswarm.station.flight_steps import EXIT_OK
 from cfswarm.station.flight_view import FlightView
 from cfswarm.station.preflight import PreflightReport
@@ -52,7 +52,7 @@ class EventLog:
         self.clock = clock
         self.outcome = outcome
         self.out = out
-        self.recorder: Recorder | None = None
+        self.recorder: FlightSink | None = None
         self.view: FlightView | None = None
 
     def phase(self, name: str, message: str) -> None:

@@ -21,13 +21,13 @@ from collections.abc import Callable, Mapping
 from cfswarm.clock import Clock
 from cfswarm.config.fleet import FleetConfig
 from cfswarm.errors import CfswarmError
-from cfswarm.record import Recorder
 from cfswarm.station import flight_steps as steps
 from cfswarm.station.bridge import BridgeUpdate, PoseBridge
 from cfswarm.station.controllers import ControllerPool, StepResult
 from cfswarm.station.fault_plan import FaultPlan
 from cfswarm.station.flight_events import EventLog
 from cfswarm.station.flight_faults import FaultInjector
+from cfswarm.station.flight_sinks import FlightSink
 from cfswarm.station.radio_hub import RadioHubs
 from cfswarm.station.safety import (
     AIRBORNE,
@@ -71,7 +71,7 @@ class FlightLoop:
 
     def __init__(self, fleet: FleetConfig, clock: Clock, hubs: RadioHubs, bridge: PoseBridge,
                  pool: ControllerPool, safety: SafetySupervisor, log: EventLog,
-                 recorder: Recorder, *, mission_length_s: float, plan: FaultPlan,
+                 recorder: FlightSink, *, mission_length_s: float, plan: FaultPlan,
                  injector: FaultInjector | None, new_stops: Callable[[], int]) -> None:
         self.fleet = fleet
         self.clock = clock

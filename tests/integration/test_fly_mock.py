@@ -8,6 +8,7 @@ thread of ours or cflib's and no controller process outlives it (cflib's per-don
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import multiprocessing
@@ -23,12 +24,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from rerun.chunk import RrdReader
 
 import cfswarm.cli
 from cfswarm.cli import main
 from cfswarm.commands import fly as fly_command
 from cfswarm.config import FleetConfig, load_fleet
 from cfswarm.record import open_recording
+from cfswarm.replay import blueprint as bp
 from cfswarm.station.flight import Flight, FlightOptions, FlightOutcome
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -84,11 +87,12 @@ def write_fleet(folder: Path, starts: Sequence[tuple[float, float]] = ((-1.0, -0
     return path
 
 
-def fly(tmp_path: Path, toc: Path, *faults: str, duration_s: float = MISSION_S
-        ) -> tuple[FleetConfig, FlightOutcome]:
+def fly(tmp_path: Path, toc: Path, *faults: str, duration_s: float = MISSION_S,
+        view_save: Path | None = None) -> tuple[FleetConfig, FlightOutcome]:
     fleet = load_fleet(write_fleet(tmp_path))
     options = FlightOptions(mock=True, duration_s=duration_s, faults=faults, live=False,
-                            record_path=tmp_path / "flight.mcap", cache_dir=toc)
+                            record_path=tmp_path / "flight.mcap", cache_dir=toc,
+                            view_save=view_save)
     return fleet, Flight(fleet, options, out=lambda _line: None).run()
 
 
@@ -119,7 +123,7 @@ def others_flew_the_whole_mission(outcome: FlightOutcome, faulty: str,
 
 def test_every_drone_takes_off_flies_the_method_and_lands(tmp_path: Path, toc: Path) -> None:
     start = time.monotonic()
-    _fleet, outcome = fly(tmp_path, toc)
+    _fleet, outcome = fly(tmp_path, toc, view_save=tmp_path / "live.rrd")
     wall_s = time.monotonic() - start
     assert outcome.exit_code == 0, outcome.events
     assert outcome.took_off == DRONES
@@ -158,6 +162,12 @@ def test_every_drone_takes_off_flies_the_method_and_lands(tmp_path: Path, toc: P
     assert set(drones) == set(DRONES) and all(d["protocol_version"] >= 12 for d in drones.values())
     assert "cfswarm" in recording.metadata and "fleet" in recording.metadata
     assert recording.count("/mocap/frames") > 50 and recording.field() is not None
+    # --view-save: the live stream, in the replay's entity paths, holds every drone's flight
+    rows: collections.Counter[str] = collections.Counter()
+    for chunk in RrdReader(str(tmp_path / "live.rrd")).stream().to_chunks():
+        rows[str(chunk.entity_path)] += chunk.num_rows
+    for name in DRONES:
+        assert rows[bp.drone(name)] > 0.8 * 20 * MISSION_S, (name, rows[bp.drone(name)])
 
 
 # -- (2) faults ----------------------------------------------------------------------------------
@@ -280,6 +290,10 @@ def test_faults_without_mock_and_bad_specs_are_usage_errors(
     assert main(["fly", str(fleet), "--mock", "--require", "4"]) == 2  # before connecting
     assert capsys.readouterr().err.strip().splitlines() == [
         "cfswarm fly: error: --require 4: the fleet has 3 drones"]
+    assert main(["fly", str(fleet), "--mock", "--view-url", "localhost:9876"]) == 2
+    assert "--view-url localhost:9876: not a Rerun viewer URL" in capsys.readouterr().err
+    assert main(["fly", str(fleet), "--mock", "--view-save", str(tmp_path / "no" / "f.rrd")]) == 2
+    assert "--view-save" in capsys.readouterr().err
 
 
 # -- Ctrl-C ----------------------------------------------------------------------------------------
