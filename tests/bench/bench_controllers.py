@@ -1,10 +1,13 @@
 """Benchmark of the controller processes: round trip of one control step through N processes.
 
 Run:  python tests/bench/bench_controllers.py [--steps 300] [--sizes 5,10,25,50] [--rate-hz 20]
-      [--deadline-ms 20] [--start-method forkserver|spawn]
+      [--deadline-ms 20] [--start-method forkserver|spawn] [--processes per-drone,2]
+      [--cpu-hold no,yes]
 
-For each swarm size a :class:`~cfswarm.station.controllers.ControllerPool` is started (one spawn
-process per drone, real-DM constants) and stepped at the control rate (paced with sleep, as the
+For each swarm size, controller-process setting (one per drone, or N processes hosting them)
+and CPU wake-up setting (``--cpu-hold``: without, the baseline, and with the cores held out of
+deep idle as ``cfswarm fly`` does) a :class:`~cfswarm.station.controllers.ControllerPool` is
+started (real-DM constants) and stepped at the control rate (paced with sleep, as the
 fly loop is) on the local views of a flock circling the lab arena scaled to the swarm (the
 flock of ``bench_views.py``, field noise ±0.5); the headings the pool returns are shared into the
 next views, as the bridge does. Building the views is not timed; each ``ControllerPool.step``
@@ -18,6 +21,7 @@ mocap frame to setpoint at 50 drones; this step is one part of that budget.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import time
@@ -37,6 +41,7 @@ from cfswarm.field.make import linear
 from cfswarm.method import MethodParams, preset
 from cfswarm.station import build_local_views
 from cfswarm.station.controllers import ControllerPool, ControllerStatus
+from cfswarm.station.cpu_latency import CpuLatencyHold
 
 WARMUP = 20
 
@@ -119,17 +124,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--deadline-ms", type=float, default=20.0, help="step deadline")
     parser.add_argument("--start-method", choices=("forkserver", "spawn"), default=None,
                         help="how controller processes start (default: the pool's)")
+    parser.add_argument("--processes", default="per-drone,2",
+                        help="controller process settings to compare (per-drone or a count)")
+    parser.add_argument("--cpu-hold", default="no,yes",
+                        help="without and/or with the CPUs held awake (Linux PM QoS)")
     args = parser.parse_args(argv)
     print(f"cfswarm ControllerPool.step, {args.steps} steps per size at {args.rate_hz:g} Hz, "
           f"deadline {args.deadline_ms:g} ms, start {args.start_method or 'default'}; "
           f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, "
           f"python {sys.version.split()[0]}, numpy {np.__version__}")
-    print(f"{'drones':>6} {'start s':>8} {'p50 ms':>7} {'p90 ms':>7} {'p99 ms':>7} "
-          f"{'max ms':>7} {'late %':>7} {'CPU s/s':>8}")
+    print(f"{'drones':>6} {'processes':>10} {'hold':>4} {'start s':>8} {'p50 ms':>7} "
+          f"{'p90 ms':>7} {'p99 ms':>7} {'max ms':>7} {'late %':>7} {'CPU s/s':>8}")
     for drones in (int(s) for s in args.sizes.split(",")):
-        r = run_size(drones, args.steps, args.rate_hz, args.deadline_ms / 1e3, args.start_method)
-        print(f"{drones:6d} {r['start_s']:8.2f} {r['p50']:7.2f} {r['p90']:7.2f} {r['p99']:7.2f} "
-              f"{r['max']:7.2f} {100 * r['late']:7.2f} {r['cpu']:8.3f}", flush=True)
+        for processes in args.processes.split(","):
+            for hold in args.cpu_hold.split(","):
+                count = None if processes == "per-drone" else int(processes)
+                with CpuLatencyHold(0) if hold == "yes" else contextlib.nullcontext():
+                    r = run_size(drones, args.steps, args.rate_hz, args.deadline_ms / 1e3,
+                                 args.start_method, count)
+                print(f"{drones:6d} {processes:>10} {hold:>4} {r['start_s']:8.2f} "
+                      f"{r['p50']:7.2f} {r['p90']:7.2f} {r['p99']:7.2f} {r['max']:7.2f} "
+                      f"{100 * r['late']:7.2f} {r['cpu']:8.3f}", flush=True)
     return 0
 
 
