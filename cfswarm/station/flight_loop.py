@@ -59,6 +59,8 @@ def yaws_of(bridge: PoseBridge) -> dict[str, float]:
     return {name: steps.yaw_from_quaternion(q[i]) for i, name in enumerate(bridge.drones)}
 
 
+SEND_WAIT_S = 0.01
+"""Longest wait for the radio senders after a hand-over, before the safety step runs."""
 WARM_UP_STEPS = 10
 """Control steps at the start of a mission with a longer controller deadline."""
 
@@ -237,6 +239,7 @@ class FlightLoop:
             setpoints[name] = (vx, vy, self.drones[name].altitude_m, 0.0)
         self.hubs.send_setpoints(setpoints, now,
                                  update.frame.arrival_ns if update is not None else None)
+        self.hubs.wait_sent(SEND_WAIT_S)
         self._holds = self._monitor(result)
         self.bridge.share_headings(result.headings())
         for name, view in views.items():

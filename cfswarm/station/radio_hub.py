@@ -107,6 +107,9 @@ class RadioHub:
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._handed = threading.Event()
+        self._sent = threading.Event()
+        """Clear from a hand-over until the sender has sent it."""
+        self._sent.set()
         self._threads: list[threading.Thread] = []
         self.cycles = 0
         self.missed_cycles = 0
@@ -144,6 +147,7 @@ class RadioHub:
                 self._mail[name] = (sp, now_ns, True, frame_ns)
         for name in setpoints:
             self.links[name].streaming = True
+        self._sent.clear()
         self._handed.set()
 
     def send_due(self, now_ns: int) -> int:
@@ -185,6 +189,10 @@ class RadioHub:
             sent += 1
         self.cycles += 1
         return sent
+
+    def wait_sent(self, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s``) until the sender has sent the newest hand-over."""
+        return self._sent.wait(timeout_s)
 
     def stop_streaming(self, names: Iterable[str]) -> None:
         """Stop the low-level stream of ``names`` (call with :attr:`io_lock` held)."""
@@ -246,6 +254,8 @@ class RadioHub:
             except Exception:  # a bug: keep the other drones' setpoints going
                 logger.exception("radio hub %s: control step failed", self.dongle)
                 sent = 0
+            if not self._handed.is_set():
+                self._sent.set()
             if not handed and sent:
                 self.missed_cycles += 1  # a repeat: no new setpoints came within the period
             next_ns = now + (self._period_ns * 3 // 2 if handed else self._period_ns)
@@ -384,6 +394,14 @@ class RadioHubs:
 
     def setpoint_stats(self) -> dict[str, SetpointStats]:
         return {n: s for hub in self.hubs.values() for n, s in hub.stats().items()}
+
+    def wait_sent(self, timeout_s: float) -> bool:
+        """Wait (at most ``timeout_s`` in all) until every hub has sent its newest hand-over.
+
+        The flight loop waits here before its own work after a hand-over, so that the senders'
+        many short radio calls do not queue for the interpreter lock behind it."""
+        end = time.monotonic() + timeout_s
+        return all(hub.wait_sent(max(0.0, end - time.monotonic())) for hub in self.hubs.values())
 
     def feed_watchdogs(self, drones: Iterable[str] | None = None) -> None:
         """Feed the emergency-stop watchdog of ``drones`` (default: every connected one) from
