@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from cfswarm.config import load_fleet
+from cfswarm.errors import CfswarmError
 from cfswarm.station.flight import Flight, FlightOptions
 
 CONTROL_HZ = 20.0
@@ -302,8 +303,15 @@ def main(argv: list[str] | None = None) -> int:
     for drones in (int(s) for s in args.sizes.split(",")):
         for where in args.drones_in.split(","):
             for processes in args.processes.split(","):
-                r = run(drones, processes, args.mission_s, args.per_dongle,
-                        not args.no_cpu_hold, where)
+                try:
+                    r = run(drones, processes, args.mission_s, args.per_dongle,
+                            not args.no_cpu_hold, where)
+                except CfswarmError as exc:  # e.g. the preflight refused: say which, go on
+                    failed = True
+                    first = str(exc).splitlines()[0]
+                    print(f"{drones:6d} {where:>7} {processes:>10}  did not fly: {first}",
+                          flush=True)
+                    continue
                 failed |= not r["landed"]
                 print(f"{drones:6d} {where:>7} {processes:>10} "
                       f"{'yes' if r['hold'] else 'no':>4} {r['p50']:7.2f} {r['p99']:7.2f} "
