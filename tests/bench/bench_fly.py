@@ -143,9 +143,9 @@ def command_rates(commands: object) -> tuple[float, float]:
     the window, over which the positions are counted too."""
     items = list(commands)  # type: ignore[call-overload]
     hover = [c.time_ns for c in items if c.name == "hover"]
-    if len(hover) < 2:
+    span_s = (hover[-1] - hover[0]) / 1e9 if len(hover) >= 2 else 0.0
+    if span_s <= 0.0:
         return 0.0, 0.0
-    span_s = (hover[-1] - hover[0]) / 1e9
     positions = sum(c.name in POSITION_COMMANDS and hover[0] <= c.time_ns < hover[-1]
                     for c in items)
     return (len(hover) - 1) / span_s, positions / span_s
