@@ -43,8 +43,11 @@ _Resolved = tuple[MethodParams, str]
 """Resolved controller parameters and the name of the preset they came from."""
 
 
-def load_fleet(path: Path | str) -> FleetConfig:
-    """Read and validate the fleet file at ``path``. Raises ConfigError listing every problem."""
+def load_fleet(path: Path | str, *, field: ScalarField | None = None) -> FleetConfig:
+    """Read and validate the fleet file at ``path``. Raises ConfigError listing every problem.
+
+    ``field``: a ready-made field to use instead of reading ``field.path`` (see
+    :func:`parse_fleet`)."""
     file = str(path)
 
     def fail(message: str) -> ConfigError:
@@ -60,11 +63,16 @@ def load_fleet(path: Path | str) -> FleetConfig:
         raise fail("not a text file (not UTF-8); a fleet file is YAML") from None
     except OSError as exc:
         raise fail(f"cannot read: {exc.strerror or exc}") from None
-    return parse_fleet(text, path)
+    return parse_fleet(text, path, field=field)
 
 
-def parse_fleet(text: str, path: Path | str) -> FleetConfig:
-    """Validate fleet-file ``text``; ``path`` names it in messages and anchors relative paths."""
+def parse_fleet(text: str, path: Path | str, *, field: ScalarField | None = None
+                ) -> FleetConfig:
+    """Validate fleet-file ``text``; ``path`` names it in messages and anchors relative paths.
+
+    ``field``: a ready-made field (e.g. the one a recording holds) used instead of reading the
+    file ``field.path`` names, which then need not exist. The ``field`` section is validated as
+    always and kept, as written, in ``field_settings``."""
     file = str(path)
     doc, problems = load_yaml(text, file)
     if doc.data is None:
@@ -86,8 +94,9 @@ def parse_fleet(text: str, path: Path | str) -> FleetConfig:
     controllers, found = _resolve_controllers(doc, fleet.defaults, drones)
     problems += found
     absolute = Path(path).absolute()
-    field, found = _load_field(doc, absolute.parent, fleet.field, fleet.arena)
-    problems += found
+    if field is None:
+        field, found = _load_field(doc, absolute.parent, fleet.field, fleet.arena)
+        problems += found
     if problems or field is None:
         raise ConfigError(problems)
     return _build(absolute, text, fleet, drones, controllers, field)

@@ -23,9 +23,11 @@ class LinkLoss:
 
 @dataclass(frozen=True)
 class PacketLoss:
-    """Each radio frame (uplink or ACK) is lost with probability ``ratio`` (0..1), seeded."""
+    """Each radio frame (uplink or ACK) is lost with probability ``ratio`` (0..1), seeded, for
+    ``duration_s`` (None: until a new ``PacketLoss``, e.g. ``PacketLoss(0.0)``, replaces it)."""
 
     ratio: float
+    duration_s: float | None = None
 
 
 @dataclass(frozen=True)

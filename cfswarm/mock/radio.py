@@ -143,8 +143,8 @@ class MockRadio:
                     d.vehicle.inject_power_off()
             case faults.LinkLoss(duration_s):
                 self.world.cut_link(uri, duration_s)
-            case faults.PacketLoss(ratio):
-                self.world.set_loss(uri, ratio)
+            case faults.PacketLoss(ratio, duration_s):
+                self.world.set_loss(uri, ratio, duration_s)
             case faults.Latency(seconds):
                 self.world.set_latency(uri, seconds)
             case faults.BatterySag(volts):

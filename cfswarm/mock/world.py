@@ -32,6 +32,8 @@ class LinkFaults:
 
     cut_until_ns: int = 0
     loss: float = 0.0
+    loss_until_ns: int | None = None
+    """The loss ends at this time (None: until it is set again)."""
     latency_ns: int = 0
 
 
@@ -66,6 +68,9 @@ class DroneLink:
 
     def lost(self) -> bool:
         """Draw once from the world's seeded RNG: is this one radio frame lost?"""
+        until = self.faults.loss_until_ns
+        if until is not None and self._world.now_ns() >= until:
+            return False
         return self._world.draw_loss(self.faults.loss)
 
     def uplink(self, packet: bytes, broadcast: bool = False) -> None:
@@ -220,13 +225,18 @@ class MockWorld:
         with self.lock:
             link.faults.cut_until_ns = self.now_ns() + round(for_s * _NS_PER_S)
 
-    def set_loss(self, uri: str, ratio: float) -> None:
-        """Lose each radio frame (uplink or ACK, each on its own) with probability ``ratio``."""
+    def set_loss(self, uri: str, ratio: float, for_s: float | None = None) -> None:
+        """Lose each radio frame (uplink or ACK, each on its own) with probability ``ratio``,
+        for ``for_s`` seconds (None: until it is set again)."""
         if not 0.0 <= ratio <= 1.0:
             raise ValueError(f"a loss ratio is 0..1, got {ratio}")
+        if for_s is not None and not for_s >= 0.0:
+            raise ValueError(f"a loss duration is >= 0 s, got {for_s}")
         link = self.link(uri)
         with self.lock:
             link.faults.loss = ratio
+            link.faults.loss_until_ns = (None if for_s is None
+                                         else self.now_ns() + round(for_s * _NS_PER_S))
 
     def set_latency(self, uri: str, s: float) -> None:
         """Hold every packet to and from the drone for ``s`` seconds of the world's clock."""

@@ -1,26 +1,16 @@
 """The fleet a recording was made with, rebuilt from the fleet text stored in it.
 
 The field file the text names may not exist on the machine that reads the recording, so the
-field is taken from the recorded ``/field`` channel instead: it is what the run flew over. The
-config loader has no hook for a ready-made field, so the text is re-parsed with ``field.path``
-pointing at a temporary ``.npy`` copy of the recorded values (and ``field.value_range`` fixed to
-the recorded range, so the normalisation is the recorded one), then the recorded field and the
-original text and field settings are put back into the result.
+field is taken from the recorded ``/field`` channel instead (:func:`parse_fleet`'s ``field``): it
+is what the run flew over. The field settings stay as the text wrote them.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import tempfile
 from pathlib import Path
-from typing import Any
 
-import numpy as np
-import yaml
-
-from cfswarm.config import FieldSettings, FleetConfig, parse_fleet
+from cfswarm.config import FleetConfig, parse_fleet
 from cfswarm.errors import ConfigError
-from cfswarm.field import ScalarField
 from cfswarm.record import Recording, RecordingError
 
 
@@ -44,31 +34,9 @@ def recorded_fleet(recording: Recording) -> FleetConfig | None:
     text, path = found
     field = recording.field()
     try:
-        if field is None:
-            return parse_fleet(text, path)
-        return _with_recorded_field(text, path, field)
+        return parse_fleet(text, path, field=field)
     except ConfigError as exc:
         problems = "; ".join(str(p) for p in exc.problems)
         hint = "" if field is not None else " (and the recording has no /field channel)"
         raise RecordingError(f"recording {recording.path}: its fleet text {path} does not load "
                              f"here{hint}: {problems}") from None
-
-
-def _with_recorded_field(text: str, path: Path, field: ScalarField) -> FleetConfig:
-    data: Any = yaml.safe_load(text)
-    section = data.get("field") if isinstance(data, dict) else None
-    if not isinstance(section, dict):  # let the loader word the problem
-        return parse_fleet(text, path)
-    original = dict(section)
-    with tempfile.TemporaryDirectory(prefix="cfswarm-field-") as folder:
-        copy = Path(folder) / "recorded_field.npy"
-        np.save(copy, np.asarray(field.values))
-        section["path"] = str(copy)
-        section["value_range"] = [field.value_min, field.value_max]
-        fleet = parse_fleet(yaml.safe_dump(data, sort_keys=False), path)
-    range_ = original.get("value_range")
-    settings = FieldSettings(
-        path=fleet.path.parent / str(original.get("path", "")), prefer=field.prefer,
-        noise=field.noise,
-        value_range=(float(range_[0]), float(range_[1])) if isinstance(range_, list) else None)
-    return dataclasses.replace(fleet, source_text=text, field=field, field_settings=settings)

@@ -17,10 +17,11 @@ packet-loss         ``cf1:packet-loss=0.3@5s+10s``     each radio frame lost wit
 tumble              ``cf2:tumble@8s``                  the drone flips over
 ==================  =================================  ==========================================
 
-``link-loss`` without a duration lasts until the end; the others that have one need it or last
-until the end too. ``DRONE`` may be ``*`` for every drone. The plan only says what happens when;
-the fly loop carries each fault out at one place (the mock's ``inject``, the mock mocap, the
-controller pool).
+A fault without a duration lasts until the end of the mission. ``packet-loss`` with one ends by
+the plan itself: :meth:`FaultPlan.due` hands out its end (an event with ``ending`` set) when the
+duration is over; the other kinds carry their duration into the fault they start. ``DRONE`` may
+be ``*`` for every drone. The plan only says what happens when; the fly loop carries each fault
+out at one place (the mock's ``inject``, the mock mocap, the controller pool).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from cfswarm.errors import UsageError
 
@@ -59,33 +60,58 @@ class FaultEvent:
     duration_s: float | None = None
     value: float | None = None
     spec: str = ""
+    ending: bool = False
+    """This event ends the fault (at ``end_s``) rather than starting it."""
 
     @property
     def end_s(self) -> float:
         return math.inf if self.duration_s is None else self.start_s + self.duration_s
 
+    @property
+    def due_s(self) -> float:
+        """When the plan hands this event out: its start, or its end for an ending."""
+        return self.end_s if self.ending else self.start_s
+
+    def ended(self) -> FaultEvent:
+        """The event that ends this fault when its duration is over."""
+        return replace(self, ending=True)
+
     def describe(self) -> str:
-        """One line for the event log: ``cf3: link-loss for 3 s (fault cf3:link-loss@20s+3s)``."""
+        """One line for the event log: ``cf3: link-loss for 3 s (fault cf3:link-loss@20s+3s)``,
+        or for an ending ``cf1: packet-loss ends after 10 s (fault …)``."""
+        if self.ending:
+            return f"{self.drone}: {self.kind} ends after {self.duration_s:g} s (fault {self.spec})"
         what = self.kind if self.value is None else f"{self.kind} = {self.value:g}"
         span = "" if self.duration_s is None else f" for {self.duration_s:g} s"
         return f"{self.drone}: {what}{span} (fault {self.spec})"
 
 
+ENDED_BY_PLAN = frozenset({"packet-loss"})
+"""Kinds whose duration the plan carries out with an ending event (the others' faults know
+their own duration)."""
+
+
 class FaultPlan:
-    """The faults of one dry run, in start order; ``due`` hands each out once."""
+    """The faults of one dry run, in start order; ``due`` hands each out once, and the endings
+    of the :data:`ENDED_BY_PLAN` kinds when their duration is over."""
 
     def __init__(self, events: Iterable[FaultEvent] = ()) -> None:
-        self.events: tuple[FaultEvent, ...] = tuple(sorted(events, key=lambda e: e.start_s))
+        self.events: tuple[FaultEvent, ...] = tuple(sorted(
+            (e for e in events if not e.ending), key=lambda e: e.start_s))
+        endings = [e.ended() for e in self.events
+                   if e.kind in ENDED_BY_PLAN and e.duration_s is not None]
+        # stable sort: at one time a fault's start comes before an earlier fault's end
+        self._queue = sorted([*self.events, *endings], key=lambda e: e.due_s)
         self._next = 0
 
     def __len__(self) -> int:
         return len(self.events)
 
     def due(self, mission_s: float) -> list[FaultEvent]:
-        """The faults that start at or before ``mission_s`` and were not handed out yet."""
+        """The faults that start (or end) at or before ``mission_s`` and were not handed out."""
         out = []
-        while self._next < len(self.events) and self.events[self._next].start_s <= mission_s:
-            out.append(self.events[self._next])
+        while self._next < len(self._queue) and self._queue[self._next].due_s <= mission_s:
+            out.append(self._queue[self._next])
             self._next += 1
         return out
 

@@ -1,7 +1,8 @@
 """The events of one flight: to the recording, the operator's view and the flight's outcome.
 
 Kinds: ``phase.<name>`` for every phase change, ``safety.<code>`` for every safety action,
-``fault.<kind>`` for every injected fault, and ``preflight.*``, ``radio.missing``,
+``fault.<kind>`` for every injected fault, ``log.warning`` / ``log.error`` for cfswarm's own log
+warnings and errors (any thread; once the view is set), and ``preflight.*``, ``radio.missing``,
 ``drone.landed``, ``drone.not_landed``, ``flight.done`` / ``flight.incomplete``.
 """
 
@@ -45,7 +46,11 @@ class FlightOutcome:
 
 
 class EventLog:
-    """Sends each event to the recorder (once open), the view (once open) and the outcome."""
+    """Sends each event to the recorder (once open), the view (once open) and the outcome.
+
+    :meth:`event` may be called from any thread: the recorder's producers never block or raise
+    (a call after its close is counted as late), the view locks its own state.
+    """
 
     def __init__(self, clock: Clock, outcome: FlightOutcome,
                  out: Callable[[str], None]) -> None:
@@ -53,7 +58,21 @@ class EventLog:
         self.outcome = outcome
         self.out = out
         self.recorder: FlightSink | None = None
-        self.view: FlightView | None = None
+        self._view: FlightView | None = None
+
+    @property
+    def view(self) -> FlightView | None:
+        return self._view
+
+    @view.setter
+    def view(self, view: FlightView | None) -> None:
+        """Setting the view also routes cfswarm's log warnings through this log (recorded,
+        shown by the view); the view stops taking them when it closes."""
+        if self._view is not None and self._view is not view:
+            self._view.log_to(None)
+        self._view = view
+        if view is not None:
+            view.log_to(self.event)
 
     def phase(self, name: str, message: str) -> None:
         self.event(f"phase.{name}", message)

@@ -38,8 +38,9 @@ class FaultInjector:
         self._pool = pool
 
     def apply(self, event: FaultEvent, now_ns: int) -> str:
-        """Carry out ``event`` now; returns the line for the event log. A fault for a drone
-        that is not flying (it did not answer) is skipped and said so."""
+        """Carry out ``event`` now (start it, or end it for an ``ending`` event); returns the
+        line for the event log. A fault for a drone that is not flying (it did not answer) is
+        skipped and said so."""
         drone = self._drones.get(event.drone)
         if drone is None:
             return f"{event.describe()}: skipped, {event.drone} is not flying"
@@ -60,9 +61,11 @@ class FaultInjector:
                 self._pool.hang(event.drone, _FOREVER_S if d is None else d)
             case "power-off":
                 self._world.inject(uri, faults.PowerOff())
+            case "packet-loss" if event.ending:
+                self._world.inject(uri, faults.PacketLoss(0.0))
             case "packet-loss":
                 assert event.value is not None
-                self._world.inject(uri, faults.PacketLoss(event.value))
+                self._world.inject(uri, faults.PacketLoss(event.value, d))
             case "tumble":
                 self._world.inject(uri, faults.Tumble())
             case _:  # pragma: no cover - the plan's parser knows every kind

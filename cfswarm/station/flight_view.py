@@ -3,6 +3,11 @@
 On a terminal (and without ``--no-live``) a :class:`rich.live.Live` redraws
 :func:`~cfswarm.station.live_view.render` about 4 times a second. Otherwise (a pipe, a log file)
 each phase change and each warning is one printed line, so logs stay readable.
+
+In both modes the view takes cfswarm's own log warnings and errors (logger ``cfswarm``), so they
+never tear the live table; once :meth:`FlightView.log_to` names a sink (the flight's event log
+does so when it gets the view), they go there as ``log.warning`` / ``log.error`` events, which
+records them and shows them here.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from rich.console import Console, RenderableType
 from rich.live import Live
 
 from cfswarm.config.fleet import FleetConfig
+from cfswarm.record.messages import Level
 from cfswarm.station.bridge import PoseBridge
 from cfswarm.station.controllers import StepResult
 from cfswarm.station.live_view import DroneStatus, FlightSnapshot, Thresholds, render
@@ -26,6 +32,9 @@ from cfswarm.station.telemetry import Telemetry
 _REFRESH_NS = 250_000_000
 _WARNINGS = 6
 _KEYS = "Ctrl-C: all land · Ctrl-C again: emergency stop"
+
+LogSink = Callable[[str, str, str | None, Level], None]
+"""Takes one log record as an event: (kind, message, drone or None, level)."""
 
 
 class FlightView:
@@ -51,11 +60,17 @@ class FlightView:
             self._live.start()
         # cfswarm's own log warnings (a forwarding or link problem) become warnings of the view:
         # printed to stderr by Python's last-resort handler they would tear the live table.
-        self._log_handler = _ViewLogHandler(self)
+        self._log_handler = _ViewLogHandler(self, {d.name for d in fleet.drones})
         self._logger = logging.getLogger("cfswarm")
         self._logger.addHandler(self._log_handler)
         self._propagate = self._logger.propagate
         self._logger.propagate = False
+
+    def log_to(self, sink: LogSink | None) -> None:
+        """Send cfswarm's log warnings to ``sink`` (None: to this view only). The sink must
+        show them here itself (the flight's :class:`~cfswarm.station.flight_events.EventLog`
+        does): the view no longer gets them directly."""
+        self._log_handler.sink = sink
 
     def event(self, kind: str, message: str, level: str) -> None:
         """An event of the flight: a phase change sets the header, a warning is listed."""
@@ -113,16 +128,38 @@ class FlightView:
 
 
 class _ViewLogHandler(logging.Handler):
-    """Hands cfswarm's log records of level warning and above to the flight's view."""
+    """Hands cfswarm's log records of level warning and above to the sink, or to the view."""
 
-    def __init__(self, view: FlightView) -> None:
+    def __init__(self, view: FlightView, drones: set[str]) -> None:
         super().__init__(level=logging.WARNING)
         self._view = view
+        self._drones = frozenset(drones)
+        self.sink: LogSink | None = None
+        self._inside = threading.local()
 
     def emit(self, record: logging.LogRecord) -> None:
+        if getattr(self._inside, "active", False):
+            return  # logged while handing a record on (e.g. by the sink): would loop
+        self._inside.active = True
         try:
-            level = "error" if record.levelno >= logging.ERROR else "warning"
-            self._view.event(f"log.{record.name.removeprefix('cfswarm.')}",
-                             record.getMessage(), level)
+            level: Level = "error" if record.levelno >= logging.ERROR else "warning"
+            message = record.getMessage()
+            sink = self.sink
+            if sink is None:
+                self._view.event(f"log.{level}", message, level)
+            else:
+                sink(f"log.{level}", message, _drone_of(record, message, self._drones), level)
         except Exception:  # a log call must never break the flight
             self.handleError(record)
+        finally:
+            self._inside.active = False
+
+
+def _drone_of(record: logging.LogRecord, message: str, drones: frozenset[str]) -> str | None:
+    """The drone a record is about: its ``drone`` extra, or the drone name it starts with
+    (cfswarm's link messages read ``cf02 (radio://…): …``)."""
+    named = getattr(record, "drone", None)
+    if isinstance(named, str) and named in drones:
+        return named
+    first = message.split(" ", 1)[0].rstrip(":,")
+    return first if first in drones else None

@@ -39,6 +39,7 @@ from cfswarm.mocap.tracking import TrackedFrame, TrackStatus
 from cfswarm.radio.broadcast import Position, PositionRangeError, drone_id, pack_positions
 from cfswarm.radio.plan import RadioPlan, plan_radios
 from cfswarm.radio.uri import Datarate, RadioUri
+from cfswarm.station.radio_link import BUSY_WAIT_S, uplink_room
 
 __all__ = [
     "BroadcastGroup",
@@ -67,6 +68,10 @@ class PositionSender(Protocol):
 
     def send(self, positions: Sequence[Position]) -> int: ...
 
+
+UPLINK_WAIT_S = BUSY_WAIT_S
+"""Longest wait for room in a drone's cflib radio queue before its position is skipped, as for
+its setpoints (a healthy link frees it within one poll of its dongle)."""
 
 @dataclass(frozen=True)
 class UnicastTarget:
@@ -132,6 +137,8 @@ class DroneForwardStats:
     """Cycles whose newest pose was older than ``max_pose_age_s``."""
     send_errors: int
     last_error: str | None
+    skipped_busy: int = 0
+    """Cycles whose cflib radio queue stayed full (a silent drone): not sent."""
 
     @property
     def tracked_ratio(self) -> float:
@@ -145,8 +152,8 @@ class DroneForwardStats:
                 "pose_age_last_ms": self.pose_age_last_ms,
                 "pose_age_max_ms": self.pose_age_max_ms, "pose_age_p99_ms": self.pose_age_p99_ms,
                 "send_max_ms": self.send_max_ms, "skipped_untracked": self.skipped_untracked,
-                "skipped_stale": self.skipped_stale, "send_errors": self.send_errors,
-                "last_error": self.last_error}
+                "skipped_stale": self.skipped_stale, "skipped_busy": self.skipped_busy,
+                "send_errors": self.send_errors, "last_error": self.last_error}
 
 
 @dataclass(frozen=True)
@@ -169,6 +176,7 @@ class _Counters:
     repeated: int = 0
     skipped_untracked: int = 0
     skipped_stale: int = 0
+    skipped_busy: int = 0
     send_errors: int = 0
     last_error: str | None = None
     send_max_ns: int = 0
@@ -357,6 +365,12 @@ class PositionForwarder:
         try:
             if getattr(cf, "link", None) is None:  # cflib drops sends on a closed link silently
                 raise ConnectionError(f"the cflib link {getattr(cf, 'link_uri', '?')} is closed")
+            if not uplink_room(cf.link, UPLINK_WAIT_S):
+                # a silent drone's radio queue stays full: a send would block every drone's
+                # positions for up to 2 s (cflib radiodriver); skip this one, counted
+                with self._stats_lock:
+                    self._counters[i].skipped_busy += 1
+                return
             if target.extpose:
                 qx, qy, qz, qw = (float(v) for v in mail.quaternions_xyzw[i])
                 cf.extpos.send_extpose(x, y, z, qx, qy, qz, qw)
@@ -452,7 +466,7 @@ class PositionForwarder:
             pose_age_max_ms=None if c.age_max_ns is None else c.age_max_ns / 1e6,
             pose_age_p99_ms=p99, send_max_ms=c.send_max_ns / 1e6,
             skipped_untracked=c.skipped_untracked, skipped_stale=c.skipped_stale,
-            send_errors=c.send_errors, last_error=c.last_error)
+            send_errors=c.send_errors, last_error=c.last_error, skipped_busy=c.skipped_busy)
 
     # -- the thread -----------------------------------------------------------------------------
 

@@ -29,6 +29,8 @@ class SetpointStats:
     drone: str
     sent: int
     """Setpoints handed to cflib's ``send_*`` (repeats of the newest one included)."""
+    skipped: int
+    """Setpoints not sent because the link was silent or cflib's radio queue stayed full."""
     held: int
     """Of those, holds sent because the newest setpoint was too old."""
     errors: int

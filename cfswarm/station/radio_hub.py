@@ -68,6 +68,7 @@ _IDLE_WAIT_S = 0.05
 @dataclass
 class _Counts:
     sent: int = 0
+    skipped: int = 0
     held: int = 0
     errors: int = 0
     last_error: str | None = None
@@ -170,13 +171,16 @@ class RadioHub:
                     continue
                 t0 = time.perf_counter_ns()
                 try:
-                    link.send_setpoint(sp, self.setpoint_mode)
+                    delivered = link.send_setpoint(sp, self.setpoint_mode)
                 except Exception as exc:  # a failed send is counted, not fatal
                     counts.errors += 1
                     counts.last_error = f"{type(exc).__name__}: {exc}"
                     continue
                 send_ns = time.perf_counter_ns() - t0
                 sent_at = self._clock.now_ns()
+            if not delivered:  # the link is silent, or cflib's radio queue stayed full
+                counts.skipped += 1
+                continue
             counts.sent += 1
             counts.held += held
             counts.send_max_ns = max(counts.send_max_ns, send_ns)
@@ -207,7 +211,8 @@ class RadioHub:
         for name, c in self._counts.items():
             latency = sorted(c.frame_to_cflib_ns)
             out[name] = SetpointStats(
-                drone=name, sent=c.sent, held=c.held, errors=c.errors, last_error=c.last_error,
+                drone=name, sent=c.sent, skipped=c.skipped, held=c.held, errors=c.errors,
+                last_error=c.last_error,
                 handover_last_ms=(None if c.handover_last_ns is None
                                   else c.handover_last_ns / 1e6),
                 handover_max_ms=c.handover_max_ns / 1e6, send_max_ms=c.send_max_ns / 1e6,
@@ -273,8 +278,8 @@ class RadioHub:
             names = list(self._watchdogs)
         for name in names:
             link = self.links.get(name)
-            if link is None or not link.connected:
-                continue
+            if link is None or not link.connected or link.silent:
+                continue  # a silent drone's radio queue is full: the send would block
             with self.io_lock:
                 try:
                     link.cf.supervisor.send_emergency_stop_watchdog()
@@ -466,7 +471,9 @@ class RadioHubs:
             with hub.io_lock if wait_for_sender else contextlib.nullcontext():
                 if stop_stream:
                     hub.stop_streaming([name])
-                if not link.connected:
+                # a silent drone's radio queue is full: its send would block the others for up
+                # to 2 s; the flight loop retries a landing it could not send
+                if not link.connected or link.silent:
                     continue
                 op(link)
             reached.append(name)

@@ -11,11 +11,22 @@ metres (absolute, arena frame), deg/s counter-clockwise. ``hover`` sends cflib's
 ``send_hover_setpoint``, whose vx, vy are in the drone's body frame (the arena frame while its
 yaw stays 0); ``velocity`` sends ``send_velocity_world_setpoint`` (arena frame) with a climb rate
 that steers the estimated altitude to the asked one.
+
+A drone that stops answering must not slow its dongle-mates: cflib's radio driver keeps one
+unsent packet per link (a queue of size 1) and resends its current packet until the drone acks,
+so a second send to a silent drone blocks the caller (the hub's one sender thread for the whole
+dongle) until an ACK comes or cflib drops the link, about a second later. On ``radio://`` links
+every poll is answered with an ACK payload (at least one byte, delivered as a packet), so a link
+that has delivered no packet for :data:`SILENT_AFTER_S` is *silent*: :meth:`DroneLink.send_setpoint`
+skips it (counted) until the next packet arrives. cflib's driver goes on resending by itself, so
+no probe is needed: the first ACK after the silence ends it. Before that bound, a send waits at
+most :data:`BUSY_WAIT_S` for the driver's queue to have room, then skips (counted).
 """
 
 from __future__ import annotations
 
 import logging
+import queue
 import threading
 import time
 from dataclasses import dataclass
@@ -28,7 +39,7 @@ from cfswarm.clock import Clock
 from cfswarm.config.fleet import DroneConfig
 from cfswarm.station.telemetry import Telemetry, TelemetryLog
 
-__all__ = ["ConnectOutcome", "DroneLink", "Setpoint", "SetpointMode"]
+__all__ = ["ConnectOutcome", "DroneLink", "Setpoint", "SetpointMode", "uplink_room"]
 
 logger = logging.getLogger(__name__)
 
@@ -39,7 +50,16 @@ SetpointMode = Literal["hover", "velocity"]
 CLIMB_GAIN_1_S = 1.0
 """Velocity mode: climb rate per metre of altitude error."""
 CLIMB_MAX_M_S = 0.5
+SILENT_AFTER_S = 0.25
+"""A ``radio://`` link that has delivered no packet (not even an empty ACK) for this long is
+silent. A healthy link is heard every poll, a few milliseconds apart, so this is many polls."""
+SILENT_WARN_S = 0.5
+"""A silent spell that lasted this long is logged as a warning when it ends."""
+BUSY_WAIT_S = 0.02
+"""The longest a setpoint waits for room in cflib's one-packet uplink queue before it is skipped
+(a healthy link frees it within one poll)."""
 _WAIT_SLICE_S = 0.05
+_SILENT_AFTER_NS = round(SILENT_AFTER_S * 1e9)
 
 
 @dataclass(frozen=True)
@@ -84,6 +104,17 @@ class DroneLink:
         self.reconnects = 0
         self.lost_event = threading.Event()
         """Set when cflib reports the link lost; cleared by a successful reconnect."""
+        self._watch_silence = drone.uri.startswith("radio://")
+        self._heard_ns = time.monotonic_ns()
+        self._was_silent = False
+        self._spell_from_ns = 0
+        self.skipped_silent = 0
+        """Setpoints not sent because the link was silent."""
+        self.skipped_busy = 0
+        """Setpoints not sent because cflib's uplink queue stayed full for ``BUSY_WAIT_S``."""
+        self.silent_spells = 0
+        """How many times the link went silent (while connected)."""
+        self.cf.packet_received.add_callback(self._on_packet)
         self.cf.fully_connected.add_callback(self._on_fully_connected)
         self.cf.connection_failed.add_callback(self._on_failed)
         self.cf.connection_lost.add_callback(self._on_lost)
@@ -93,7 +124,24 @@ class DroneLink:
         with self._lock:
             return self._open
 
-    # -- cflib callbacks (cflib's threads: flags only) ------------------------------------------
+    @property
+    def heard_age_s(self) -> float:
+        """Seconds (wall time) since the link last delivered a packet."""
+        return (time.monotonic_ns() - self._heard_ns) / 1e9
+
+    @property
+    def silent(self) -> bool:
+        """Connected ``radio://`` link that delivered no packet for :data:`SILENT_AFTER_S`
+        (other drivers need not answer an idle link, so they are never called silent)."""
+        return (self._watch_silence and self.connected
+                and time.monotonic_ns() - self._heard_ns > _SILENT_AFTER_NS)
+
+    # -- cflib callbacks (cflib's threads: flags only, and one log line when a silence ends) --
+
+    def _on_packet(self, _packet: object) -> None:
+        self._heard_ns = time.monotonic_ns()  # called for every ACK: one store, one read
+        if self._was_silent:
+            self._end_spell()
 
     def _on_fully_connected(self, _uri: str) -> None:
         self._done.set()
@@ -149,8 +197,10 @@ class DroneLink:
         if failure is not None:
             self._shut()
             return ConnectOutcome(self.name, self.uri, False, failure, None, elapsed)
+        self._heard_ns = time.monotonic_ns()
         with self._lock:
             self._open = True
+            self._was_silent = False
         self.lost_event.clear()
         version = self.cf.platform.get_protocol_version()
         return ConnectOutcome(self.name, self.uri, True, None,
@@ -189,16 +239,56 @@ class DroneLink:
 
     # -- commands -------------------------------------------------------------------------------
 
-    def send_setpoint(self, setpoint: Setpoint, mode: SetpointMode) -> None:
-        """One low-level setpoint (see the module docstring for units and frames)."""
+    def send_setpoint(self, setpoint: Setpoint, mode: SetpointMode) -> bool:
+        """One low-level setpoint (see the module docstring for units and frames).
+
+        Returns False, without waiting on the radio, when the setpoint was skipped: the link is
+        :attr:`silent`, or cflib's uplink queue stayed full for :data:`BUSY_WAIT_S`."""
+        if self._note_silence():
+            self.skipped_silent += 1
+            return False
+        if not uplink_room(self.cf.link, BUSY_WAIT_S):
+            self.skipped_busy += 1
+            return False
         vx, vy, altitude_m, yaw_rate = setpoint
         if mode == "hover":
             self.cf.commander.send_hover_setpoint(vx, vy, yaw_rate, altitude_m)
-            return
+            return True
         z = self.telemetry.estimate_z_m()
         vz = 0.0 if z is None else CLIMB_GAIN_1_S * (altitude_m - z)
         vz = max(-CLIMB_MAX_M_S, min(CLIMB_MAX_M_S, vz))
         self.cf.commander.send_velocity_world_setpoint(vx, vy, vz, yaw_rate)
+        return True
+
+    def _note_silence(self) -> bool:
+        """Whether the link is silent now; starts (or ends) a counted spell of silence."""
+        silent = self.silent
+        if not silent:
+            if self._was_silent:
+                self._end_spell()
+            return False
+        with self._lock:
+            started, self._was_silent = not self._was_silent, True
+            if started:
+                self.silent_spells += 1
+                self._spell_from_ns = self._heard_ns
+        if started:
+            logger.info("%s (%s): silent for %.2f s: setpoints paused until it answers",
+                        self.name, self.uri, self.heard_age_s)
+        return True
+
+    def _end_spell(self) -> None:
+        """The link answers again: log the spell's end (a warning when it lasted
+        :data:`SILENT_WARN_S` or more; shorter ones are mostly the whole process descheduled,
+        every link at once)."""
+        with self._lock:
+            ended, self._was_silent = self._was_silent, False
+        if not ended:
+            return
+        spell_s = (time.monotonic_ns() - self._spell_from_ns) / 1e9
+        level = logging.WARNING if spell_s >= SILENT_WARN_S else logging.INFO
+        logger.log(level, "%s (%s): answering again after %.2f s of silence", self.name,
+                   self.uri, spell_s)
 
     def snapshot(self, now_ns: int) -> Telemetry:
         with self._lock:
@@ -206,6 +296,23 @@ class DroneLink:
                 now_ns, connected=self._open, lost_count=self.lost_count,
                 last_lost_reason=self.last_lost_reason,
                 reconnect_attempts=self.reconnect_attempts, reconnects=self.reconnects)
+
+
+def uplink_room(driver: object, timeout_s: float) -> bool:
+    """Wait (at most ``timeout_s``) until a cflib link driver can take one packet without
+    blocking: cflib's radio driver has a one-packet ``out_queue`` whose ``put`` waits up to 2 s.
+    Drivers without a bounded queue (udp, sim) always can."""
+    uplink = getattr(driver, "out_queue", None)
+    if not isinstance(uplink, queue.Queue) or uplink.maxsize <= 0:
+        return True
+    # not_full is the condition Queue.get notifies (one waiter) when it frees a slot; it holds
+    # the queue's mutex, so the length is read directly (qsize() would take it again)
+    with uplink.not_full:
+        room = uplink.not_full.wait_for(lambda: len(uplink.queue) < uplink.maxsize, timeout_s)
+        # pass the wake-up on: a cflib thread blocked in put() (the link-statistics ping,
+        # holding the Crazyflie's send lock) would otherwise sleep out its 2 s timeout
+        uplink.not_full.notify()
+        return room
 
 
 def _first_line(message: str) -> str:

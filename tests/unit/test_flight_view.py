@@ -26,6 +26,6 @@ def test_log_warnings_become_view_lines_and_the_logger_is_restored_on_close() ->
         worker.join()
     finally:
         view.close()
-    assert lines == ["log.station.forwarding: position forwarding to cf03 failed",
-                     "log.station.forwarding: from another thread"]
+    assert lines == ["log.warning: position forwarding to cf03 failed",
+                     "log.error: from another thread"]
     assert logger.handlers == handlers and logger.propagate == propagate

@@ -1,0 +1,81 @@
+"""One ``cfswarm fly --mock --no-live`` flight with a cut link and a timed packet loss: the link's
+log warnings are recorded events (and printed lines without the live view), the packet loss ends
+after its duration, and the cut drone's dongle-mate keeps its setpoints."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cfswarm.config import load_fleet
+from cfswarm.record import open_recording
+from cfswarm.station.flight import Flight, FlightOptions
+
+DRONES = ("cf00", "cf01", "cf02")
+URIS = {name: f"radio://0/80/2M/E7E7E7E7{i + 1:02X}" for i, name in enumerate(DRONES)}
+
+
+def _other_threads() -> set[threading.Thread]:
+    return {t for t in threading.enumerate()
+            if t is not threading.main_thread() and t.name != "Shared Radio"}
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_threads() -> Iterator[None]:
+    before = _other_threads()
+    yield
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and _other_threads() - before:
+        time.sleep(0.02)
+    left = _other_threads() - before
+    assert not left, f"threads left running: {sorted(t.name for t in left)}"
+
+
+def write_fleet(folder: Path) -> Path:
+    np.save(folder / "heat.npy", np.tile(np.linspace(0.0, 255.0, 65), (40, 1)))
+    lines = ["fileversion: 1", "name: s9-faults",
+             "arena: {x_m: [-3.25, 3.25], y_m: [-2.0, 2.0]}",
+             "field: {path: heat.npy}",
+             "mocap: {type: mock}",
+             "radio: {extpos_rate_hz: 20, telemetry_rate_hz: 10, connect_timeout_s: 8}",
+             "defaults: {altitude_m: 0.5}",
+             "drones:"]
+    lines += [f"  - {{name: {name}, uri: '{URIS[name]}', start_m: [{x}, {y}]}}"
+              for name, (x, y) in zip(DRONES, ((-1.0, -0.8), (-1.0, 0.2), (-0.2, 0.8)),
+                                      strict=True)]
+    path = folder / "fleet.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_link_warnings_are_recorded_and_a_timed_packet_loss_ends(tmp_path: Path) -> None:
+    fleet = load_fleet(write_fleet(tmp_path))
+    options = FlightOptions(mock=True, duration_s=3.0, live=False,
+                            faults=("cf01:link-loss@1s+1s", "cf02:packet-loss=0.3@1s+1.5s"),
+                            record_path=tmp_path / "flight.mcap", cache_dir=tmp_path / "toc")
+    lines: list[str] = []
+    outcome = Flight(fleet, options, out=lines.append).run()
+
+    kinds = outcome.kinds("cf02")
+    assert kinds.count("fault.packet-loss") == 2  # its start, then its end
+    ends = [m for _, k, d, m in outcome.events if k == "fault.packet-loss" and "ends" in m]
+    assert ends == ["cf02: packet-loss ends after 1.5 s (fault cf02:packet-loss=0.3@1s+1.5s)"]
+    assert outcome.world is not None
+    assert outcome.world.world.link(URIS["cf02"]).faults.loss == 0.0
+
+    # the link's own warning: the silence ended (or, had cflib given up, the link was lost)
+    logged = [(k, d, m) for _, k, d, m in outcome.events if k.startswith("log.")]
+    assert any(k == "log.warning" and d == "cf01" and ("answering again" in m or "lost" in m)
+               for k, d, m in logged), logged
+    assert any(line.startswith("log.warning: cf01 (") for line in lines)  # --no-live lines
+    recorded = [(e.value.kind, e.value.drone, e.value.level)
+                for e in open_recording(tmp_path / "flight.mcap").events()]
+    assert ("log.warning", "cf01", "warning") in recorded
+
+    # the drone on the same dongle without a fault was not slowed by the cut one
+    assert outcome.setpoint_rate_hz["cf00"] > 0.8 * 20.0, outcome.setpoint_rate_hz
