@@ -96,10 +96,9 @@ def truth_from_mock(mock: MockRadio, fleet: FleetConfig | Mapping[str, str]) -> 
 
     def truth() -> dict[str, Pose]:
         poses: dict[str, Pose] = {}
-        for uri, body in bodies.items():
-            state = mock.drone(uri).state
-            poses[body] = Pose(np.asarray(state.position_m, dtype=np.float64),
-                               quat_from_yaw(math.radians(state.yaw_deg)))
+        for uri, state in mock.states(bodies).items():
+            poses[bodies[uri]] = Pose(np.asarray(state.position_m, dtype=np.float64),
+                                      quat_from_yaw(math.radians(state.yaw_deg)))
         return poses
 
     return truth

@@ -121,6 +121,17 @@ class MockRadio:
         with self.world.lock, d.firmware.lock:
             return DroneReport(uri, d.vehicle.state(), tuple(d.violations.items))
 
+    def states(self, uris: Iterable[str]) -> dict[str, VehicleState]:
+        """The true states of the drones at ``uris``, without their command histories: what a
+        mock mocap samples 100 times a second (cheap, and the world is locked once)."""
+        drones = [(uri, self._get(uri)) for uri in uris]
+        with self.world.lock:
+            out = {}
+            for uri, d in drones:
+                with d.firmware.lock:
+                    out[uri] = d.vehicle.state(include_commands=False)
+            return out
+
     def violations(self) -> dict[str, tuple[Violation, ...]]:
         """Every drone's violations (empty tuples in a clean run)."""
         return {uri: tuple(d.violations.items) for uri, d in self._drones.items()}

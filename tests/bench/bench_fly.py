@@ -121,8 +121,10 @@ def serve_drones(fleet_path: Path) -> None:
         server = UdpMockServer(world.world, base_port=UDP_BASE_PORT)
         server.start()
         try:
+            names = {uri: name for name, uri in uris.items()}
+
             def truth() -> dict[str, object]:
-                return {name: world.drone(uri).state for name, uri in uris.items()}
+                return {names[uri]: state for uri, state in world.states(names).items()}
 
             assert fleet.mocap.port is not None
             with serve_in_thread(list(uris), truth_scenario(truth),  # type: ignore[arg-type]

@@ -94,3 +94,16 @@ def test_two_drones_meeting_fast_both_crash() -> None:
         assert world.drone("sim://right").state.hard_impacts == 1
         world._check_collisions()  # the same contact does not count twice
         assert world.drone("sim://left").state.hard_impacts == 1
+
+
+def test_states_are_the_drones_true_states_without_their_command_histories() -> None:
+    with mock_radio(load_fleet(ROOT / "fleet.yaml")) as radio:
+        radio.advance(0.5)
+        uris = radio.uris[:2]
+        states = radio.states(uris)
+        assert list(states) == list(uris)
+        for uri in uris:
+            full = radio.drone(uri).state
+            assert states[uri].position_m == full.position_m
+            assert states[uri].yaw_deg == full.yaw_deg
+            assert states[uri].commands == ()
