@@ -11,14 +11,22 @@ from __future__ import annotations
 import argparse
 import errno
 import threading
+from contextlib import ExitStack
 from pathlib import Path
 
 from cfswarm.clock import RealClock
 from cfswarm.commands._args import non_negative_int, positive_float
 from cfswarm.config import FleetConfig, load_fleet
 from cfswarm.errors import UsageError
-from cfswarm.mock import mock_radio
+from cfswarm.mock import MockRadio, mock_radio
 from cfswarm.mock.adapters.udp import DEFAULT_BASE_PORT, UdpMockServer
+from cfswarm.mock.qtm_server import (
+    QtmServerHandle,
+    QtmServerOptions,
+    start_in_thread,
+    truth_scenario,
+)
+from cfswarm.mock.vehicle import VehicleState
 
 NAME = "mock-server"
 HELP = "serve the fleet's drones, emulated, on udp://127.0.0.1 ports for any cflib script"
@@ -36,6 +44,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop after S seconds (default: run until Ctrl-C)")
     parser.add_argument("--seed", type=non_negative_int, default=0, metavar="K",
                         help="seed of the emulated sensor noise and radio loss (default 0)")
+    parser.add_argument("--qtm-port", type=non_negative_int, metavar="PORT",
+                        help="also stream the drones' true poses over QTM RT at 100 Hz on "
+                        "127.0.0.1:PORT (0: any free port), for a station flying them without "
+                        "--mock (mocap type qualisys)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,14 +63,34 @@ def run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise UsageError(_bind_error(exc), prog=PROG) from None
         try:
-            _print_mapping(fleet, server, args.seconds)
-            threading.Event().wait(args.seconds)  # None: until Ctrl-C
+            with ExitStack() as stack:
+                qtm_port = None
+                if args.qtm_port is not None:
+                    qtm = _poses_over_qtm(world, fleet, args.qtm_port)
+                    stack.callback(qtm.stop)
+                    qtm_port = qtm.port
+                _print_mapping(fleet, server, args.seconds, qtm_port)
+                threading.Event().wait(args.seconds)  # None: until Ctrl-C
         except KeyboardInterrupt:
             pass  # Ctrl-C is how a dry run ends
         finally:
             server.stop()
     print("mock-server: stopped, every port closed", flush=True)
     return 0
+
+
+def _poses_over_qtm(world: MockRadio, fleet: FleetConfig, port: int) -> QtmServerHandle:
+    """A QTM RT test server streaming the emulated drones' true poses (rigid-body names)."""
+    bodies = {d.uri: d.rigid_body for d in fleet.drones}
+
+    def truth() -> dict[str, VehicleState]:
+        return {bodies[uri]: state for uri, state in world.states(bodies).items()}
+
+    try:
+        return start_in_thread(list(bodies.values()), truth_scenario(truth),
+                               QtmServerOptions(rate_hz=100.0), port=port)
+    except OSError as exc:
+        raise UsageError(f"--qtm-port {port}: {_bind_error(exc)}", prog=PROG) from None
 
 
 def _bind_error(exc: OSError) -> str:
@@ -68,7 +100,8 @@ def _bind_error(exc: OSError) -> str:
     return text
 
 
-def _print_mapping(fleet: FleetConfig, server: UdpMockServer, seconds: float | None) -> None:
+def _print_mapping(fleet: FleetConfig, server: UdpMockServer, seconds: float | None,
+                   qtm_port: int | None = None) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -83,4 +116,7 @@ def _print_mapping(fleet: FleetConfig, server: UdpMockServer, seconds: float | N
     until = f"for {seconds:g} s" if seconds is not None else "until Ctrl-C"
     console.print(f"serving {until}; open the URIs above with cflib "
                   f"(cflib.crtp.init_drivers(), then SyncCrazyflie(uri))")
+    if qtm_port is not None:
+        console.print(f"true poses over QTM RT on 127.0.0.1:{qtm_port} "
+                      f"(mocap: {{type: qualisys, host: 127.0.0.1, port: {qtm_port}}})")
     console.file.flush()

@@ -6,6 +6,7 @@ the ``no_leftover_threads`` fixture checks that nothing outlives a test. Loopbac
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -23,6 +24,7 @@ from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 
 from cfswarm.cli import main
+from cfswarm.config import load_fleet
 
 ROOT = Path(__file__).resolve().parents[2]
 FLEET = str(ROOT / "fleet.yaml")
@@ -94,6 +96,14 @@ def _port_is_free(port: int) -> bool:
         except OSError:
             return False
         return True
+
+
+def _tcp_answers(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
 
 
 def _read_params(uri: str, names: list[str], set_first: dict[str, int] | None = None
@@ -196,3 +206,33 @@ def test_a_base_port_without_room_for_the_fleet_is_refused(
     assert main(["mock-server", FLEET, "--base-port", "65533"]) == 2
     out, err = capsys.readouterr()
     assert out == "" and err.count("\n") == 1 and "--base-port 65533" in err
+
+
+def test_qtm_port_streams_the_emulated_drones_true_poses(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """``--qtm-port``: a station without --mock can track the served drones over QTM RT."""
+    base = _free_base_port(len(DRONES))
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        qtm_port = sock.getsockname()[1]
+    status: list[int] = []
+    server = threading.Thread(target=lambda: status.append(main(
+        ["mock-server", FLEET, "--base-port", str(base), "--seconds", "4",
+         "--qtm-port", str(qtm_port)])))
+    server.start()
+    try:
+        assert _wait_for(lambda: _tcp_answers(qtm_port), timeout_s=5.0), \
+            "no QTM RT server came up"
+        capsys.readouterr()
+        probe = main(["mocap", "probe", FLEET, "--type", "qualisys", "--host", "127.0.0.1",
+                      "--port", str(qtm_port), "--frames", "5", "--json"])
+        lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    finally:
+        server.join(timeout=10.0)
+    assert probe == 0 and status == [0]
+    fleet = load_fleet(FLEET)
+    for line in lines:
+        for drone in fleet.drones:  # on the ground at their start positions
+            assert drone.start_m is not None
+            pos = line["bodies"][drone.rigid_body]["pos"]
+            assert pos[:2] == pytest.approx(drone.start_m, abs=1e-6) and pos[2] == 0.0
