@@ -45,6 +45,8 @@ radio:
   require: all            # at start-up: all | any | a number of drones that must answer
   setpoint: hover         # hover: each drone holds its altitude on board; or velocity
   connect_timeout_s: 10   # per drone: link, TOCs and parameters
+  estop_watchdog: false   # true: a drone that hears nothing from the station for 1 s stops its
+                          # motors in any phase (takeoff and landing too); they lock at the end
 
 # Safety limits, watched during the whole flight. Crossing one lands the drone (or the swarm).
 safety:
@@ -70,6 +72,11 @@ sensing:
   bearing_noise_std_deg: 0.0  # Gaussian noise on each neighbour's bearing
   # max_neighbours: 6         # keep only the nearest k neighbours in each view (default: all)
   seed: 0
+
+# How the ground station itself runs while flying.
+station:
+  controller_processes: per-drone  # or a number: 2 on a 2-core machine from about 25 drones on
+  hold_cpu_awake: true             # keep the cores out of deep idle while flying (Linux PM QoS)
 
 # The particle simulator (`cfswarm sim`); flights ignore this section.
 sim:
