@@ -45,6 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_controllers import children_cpu_s
+
 from cfswarm.config import load_fleet
 from cfswarm.errors import CfswarmError
 from cfswarm.station.flight import Flight, FlightOptions
@@ -162,15 +165,7 @@ def free_port() -> int:
 
 def controller_cpu_s(pids: set[int]) -> float:
     """utime + stime of live processes, seconds (Linux /proc)."""
-    tick = os.sysconf("SC_CLK_TCK")
-    total = 0
-    for pid in pids:
-        try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        total += int(fields[11]) + int(fields[12])
-    return total / tick
+    return children_cpu_s(sorted(pids))
 
 
 class CpuDuringMission:

@@ -4,9 +4,6 @@ after its duration, and the cut drone's dongle-mate keeps its setpoints."""
 
 from __future__ import annotations
 
-import threading
-import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -20,25 +17,12 @@ DRONES = ("cf00", "cf01", "cf02")
 URIS = {name: f"radio://0/80/2M/E7E7E7E7{i + 1:02X}" for i, name in enumerate(DRONES)}
 
 
-def _other_threads() -> set[threading.Thread]:
-    return {t for t in threading.enumerate()
-            if t is not threading.main_thread() and t.name != "Shared Radio"}
-
-
-@pytest.fixture(autouse=True)
-def no_leftover_threads() -> Iterator[None]:
-    before = _other_threads()
-    yield
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline and _other_threads() - before:
-        time.sleep(0.02)
-    left = _other_threads() - before
-    assert not left, f"threads left running: {sorted(t.name for t in left)}"
+pytestmark = pytest.mark.usefixtures("no_leftover_threads")  # conftest.py
 
 
 def write_fleet(folder: Path) -> Path:
     np.save(folder / "heat.npy", np.tile(np.linspace(0.0, 255.0, 65), (40, 1)))
-    lines = ["fileversion: 1", "name: s9-faults",
+    lines = ["fileversion: 1", "name: fly-faults",
              "arena: {x_m: [-3.25, 3.25], y_m: [-2.0, 2.0]}",
              "field: {path: heat.npy}",
              "mocap: {type: mock}",
