@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import logging
 import math
 import multiprocessing
 import os
@@ -48,6 +49,8 @@ from cfswarm.method.localview import LocalView, Setpoint
 from cfswarm.method.modulation import FieldScale
 from cfswarm.method.params import MethodParams
 from cfswarm.station import controller_worker as wire
+
+logger = logging.getLogger(__name__)
 
 
 class ControllerSpec(Protocol):
@@ -229,6 +232,8 @@ class ControllerPool:
         self._step = 0
         self._closed = False
         self._orphans: list[BaseProcess] = []
+        self.malformed_answers = 0
+        """Answers that did not decode (dropped; their drones count late)."""
         # One pipe carries every process's answers (atomic messages): one handle to wait on.
         self._answers, self._answers_writer = self._ctx.Pipe(duplex=False)
         # Read raw and without blocking: one read takes every answer that has come (a
@@ -339,10 +344,17 @@ class ControllerPool:
                 buf += chunk
                 if len(chunk) < 1 << 16:
                     break
-            for message in wire.split_messages(buf):
-                self._dispatch(wire.decode_reply(message), n, t0, outcome, pending)
+            messages = wire.split_messages(buf)
         except (EOFError, OSError, wire.WireError) as exc:  # the pool's own pipe: a bug
             raise ControllerError(f"controller answers pipe failed: {exc}") from exc
+        for message in messages:
+            try:
+                reply = wire.decode_reply(message)
+            except wire.WireError as exc:  # one bad answer costs its drones a late step
+                self.malformed_answers += 1
+                logger.warning("controller pool: a malformed answer was dropped (%s)", exc)
+                continue
+            self._dispatch(reply, n, t0, outcome, pending)
 
     def _dispatch(self, reply: wire.Reply, n: int, t0: int, outcome: dict[str, DroneStep],
                   pending: dict[str, _Drone]) -> None:

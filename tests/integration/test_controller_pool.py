@@ -117,6 +117,14 @@ def test_none_or_missing_view_holds_and_leaves_the_heading(pool: ControllerPool)
     assert_setpoint_close(step_all(pool, {"cf1": view})["cf1"].setpoint, ref.step("cf1", view))
 
 
+def test_a_malformed_answer_is_dropped_and_counted(pool: ControllerPool) -> None:
+    rng = np.random.default_rng(7)
+    pool._answers_writer.send_bytes(b"\x63not an answer")  # as a buggy child would write it
+    result = step_all(pool, {d.name: random_view(rng) for d in DRONES})
+    assert all(result[d.name].status is OK for d in DRONES)
+    assert pool.malformed_answers == 1
+
+
 def test_unknown_drone_is_refused_by_name(pool: ControllerPool) -> None:
     with pytest.raises(ValueError, match="cf9"):
         step_all(pool, {"cf9": None})
