@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,7 +80,7 @@ def pool() -> Iterator[ControllerPool]:
         yield p
 
 
-def step_all(pool: ControllerPool, views: dict[str, LocalView | None],
+def step_all(pool: ControllerPool, views: Mapping[str, LocalView | None],
              deadline_s: float = ANSWER_S) -> StepResult:
     return pool.step(views, now_ns=0, deadline_s=deadline_s)
 
