@@ -136,13 +136,13 @@ def _check(doc: YamlDocument, where: KeyPath, model: type[BaseModel], name: str,
 
 def translate(doc: YamlDocument, exc: ValidationError, prefix: KeyPath) -> list[ConfigProblem]:
     """pydantic errors → ConfigProblems with key paths as written in the file."""
-    out = []
+    found: list[tuple[KeyPath, str, bool, Any]] = []  # (where, message, add "got", value)
     for err in exc.errors(include_url=False):
-        loc = _clean_loc(doc.data, (*prefix, *err["loc"]))
         kind, value = err["type"], err.get("input")
+        loc = _clean_loc(doc.data, (*prefix, *err["loc"]), keep_last=kind == "missing")
         if kind == "missing" and isinstance(loc[-1], int):
             given = len(value) if isinstance(value, tuple) else "fewer"
-            out.append(doc.problem(loc[:-1], f"too few values ({given} given)"))
+            found.append((loc[:-1], f"too few values ({given} given)", False, value))
             continue
         ctx = err.get("ctx", {})
         if kind == "too_short":
@@ -157,9 +157,22 @@ def translate(doc: YamlDocument, exc: ValidationError, prefix: KeyPath) -> list[
         else:
             message = str(err["msg"]).replace("Input should be", "must be")
             message = message[0].lower() + message[1:]
-        if kind not in ("missing", "value_error", "too_long", "too_short"):
-            message += f", got {show(value)}"
-        out.append(doc.problem(loc, message))
+        found.append((loc, message,
+                      kind not in ("missing", "value_error", "too_long", "too_short"), value))
+    # A value that fits no member of a union (``per-drone`` or a count) gets one error per
+    # member at the same key: one line for the key, the members' requirements joined.
+    merged: dict[KeyPath, tuple[list[str], bool, Any]] = {}
+    for loc, message, got, value in found:
+        messages, any_got, _ = merged.setdefault(loc, ([], False, value))
+        messages.append(message)
+        merged[loc] = (messages, any_got or got, value)
+    out = []
+    for loc, (messages, got, value) in merged.items():
+        if len(messages) > 1 and all(m.startswith("must be ") for m in messages):
+            message = "must be " + " or ".join(m.removeprefix("must be ") for m in messages)
+        else:
+            message = "; ".join(messages)
+        out.append(doc.problem(loc, message + (f", got {show(value)}" if got else "")))
     return out
 
 
@@ -177,8 +190,9 @@ _MESSAGES = {
 }
 
 
-def _clean_loc(data: Any, loc: tuple[Any, ...]) -> KeyPath:
-    """Keep the parts of a pydantic ``loc`` that are keys or indices in the file."""
+def _clean_loc(data: Any, loc: tuple[Any, ...], keep_last: bool = True) -> KeyPath:
+    """Keep the parts of a pydantic ``loc`` that are keys or indices in the file, and the last
+    part with ``keep_last`` (a missing key's name; otherwise it names a union member)."""
     out: list[str | int] = []
     current = data
     for i, part in enumerate(loc):
@@ -186,7 +200,7 @@ def _clean_loc(data: Any, loc: tuple[Any, ...]) -> KeyPath:
             current = current[part]
         elif isinstance(current, tuple) and isinstance(part, int) and part < len(current):
             current = current[part]
-        elif i < len(loc) - 1 or not isinstance(part, str | int):
+        elif i < len(loc) - 1 or not keep_last or not isinstance(part, str | int):
             continue
         out.append(part)
     return tuple(out)

@@ -40,7 +40,15 @@ def test_the_settings_are_read(tmp_path: Path, text: str, processes: int | None,
     assert (station.controller_processes, station.hold_cpu_awake) == (processes, hold)
 
 
-@pytest.mark.parametrize("value", ["0", "all", "1.5"])
-def test_a_bad_process_count_names_the_key(tmp_path: Path, value: str) -> None:
-    with pytest.raises(ConfigError, match=r"station\.controller_processes"):
+@pytest.mark.parametrize(("value", "why"), [
+    ("0", "must be 'per-drone' or greater than or equal to 1, got 0"),
+    ("all", "must be 'per-drone' or an integer, got 'all'"),
+    ("1.5", "must be 'per-drone' or an integer, got 1.5"),
+])
+def test_a_bad_process_count_is_one_line_naming_the_key(tmp_path: Path, value: str,
+                                                         why: str) -> None:
+    with pytest.raises(ConfigError) as info:
         parse(tmp_path, f"station: {{controller_processes: {value}}}\n")
+    # one line for the key, not one per member of the union (per-drone | a count)
+    assert str(info.value).splitlines() == [
+        f"{tmp_path / 'fleet.yaml'}:7 station.controller_processes: {why}"]
