@@ -232,6 +232,9 @@ class FlightLoop:
         limits = self.safety.limit_setpoints(now, airborne, wanted)
         for action in limits.actions:
             self.carry_out(action)
+        # a drone those actions landed is the high-level commander's now: a streamed setpoint
+        # would take the priority back (firmware commander.c)
+        flying = [n for n in flying if self.phase[n] == "flying"]
         yaws = yaws_of(self.bridge)
         setpoints = {}
         for name in flying:

@@ -9,6 +9,7 @@ thread of ours or cflib's and no controller process outlives it (cflib's per-don
 from __future__ import annotations
 
 import collections
+import dataclasses
 import functools
 import json
 import multiprocessing
@@ -21,6 +22,7 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -33,6 +35,7 @@ from cfswarm.config import FleetConfig, load_fleet
 from cfswarm.record import open_recording
 from cfswarm.replay import blueprint as bp
 from cfswarm.station.flight import Flight, FlightOptions, FlightOutcome
+from cfswarm.station.safety import SafetyAction, SafetySupervisor, SetpointLimits
 
 ROOT = Path(__file__).resolve().parents[2]
 DRONES = ("cf00", "cf01", "cf02")
@@ -378,3 +381,31 @@ def test_a_second_operator_stop_is_an_emergency_stop(tmp_path: Path, toc: Path) 
     for uri in world.uris:  # each emulated drone decoded the supervisor's emergency stop
         assert "emergency_stop" in [c.name for c in world.drone(uri).commands]
     assert ("safety.operator.estop", None) in recorded_events(tmp_path / "estop.mcap")
+
+
+def test_a_drone_the_setpoint_limits_land_gets_no_streamed_setpoint_after_its_land(
+        tmp_path: Path, toc: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A landing decided by the setpoint limits (a geofence breach) in the middle of a step:
+    that step's hand-over must leave the drone out, or its hover setpoint would take the
+    commander back from the high-level land (firmware commander.c)."""
+    original = SafetySupervisor.limit_setpoints
+    calls = {"n": 0}
+
+    def breach_once(self: SafetySupervisor, now_ns: int, positions_m: Any,
+                    velocities_m_s: Any) -> SetpointLimits:
+        limits = original(self, now_ns, positions_m, velocities_m_s)
+        calls["n"] += 1
+        if calls["n"] != 20 or "cf01" not in velocities_m_s:
+            return limits
+        breach = SafetyAction(now_ns, "land", "geofence.breach", "cf01", "cf01: past the fence")
+        return dataclasses.replace(limits, actions=(*limits.actions, breach))
+
+    monkeypatch.setattr(SafetySupervisor, "limit_setpoints", breach_once)
+    _fleet, outcome = fly(tmp_path, toc)
+    assert "safety.geofence.breach" in outcome.kinds("cf01")
+    world = outcome.world
+    assert world is not None
+    names = [c.name for c in world.drone("radio://0/80/2M/E7E7E7E702").commands]
+    land = names.index("land")
+    assert "hover" in names[:land] and "hover" not in names[land:], names[land - 3:land + 5]
+    others_flew_the_whole_mission(outcome, "cf01")
