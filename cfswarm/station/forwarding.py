@@ -39,7 +39,6 @@ from cfswarm.mocap.tracking import TrackedFrame, TrackStatus
 from cfswarm.radio.broadcast import Position, PositionRangeError, drone_id, pack_positions
 from cfswarm.radio.plan import RadioPlan, plan_radios
 from cfswarm.radio.uri import Datarate, RadioUri
-from cfswarm.station.radio_link import BUSY_WAIT_S, uplink_room
 
 __all__ = [
     "BroadcastGroup",
@@ -69,10 +68,6 @@ class PositionSender(Protocol):
     def send(self, positions: Sequence[Position]) -> int: ...
 
 
-UPLINK_WAIT_S = BUSY_WAIT_S
-"""Longest wait for room in a drone's cflib radio queue before its position is skipped, as for
-its setpoints (a healthy link frees it within one poll of its dongle)."""
-
 @dataclass(frozen=True)
 class UnicastTarget:
     """One drone fed over its own cflib link (``crazyflie`` is a connected cflib ``Crazyflie``)."""
@@ -81,6 +76,9 @@ class UnicastTarget:
     crazyflie: Any
     extpose: bool = False
     """Send the orientation too (``send_extpose``)."""
+    silent: Callable[[], bool] | None = None
+    """True while the drone's link is silent (``DroneLink.silent``): its positions are skipped,
+    since a send would wait in cflib's full radio queue and hold up every other drone."""
 
 
 @dataclass(frozen=True)
@@ -137,8 +135,8 @@ class DroneForwardStats:
     """Cycles whose newest pose was older than ``max_pose_age_s``."""
     send_errors: int
     last_error: str | None
-    skipped_busy: int = 0
-    """Cycles whose cflib radio queue stayed full (a silent drone): not sent."""
+    skipped_silent: int = 0
+    """Cycles skipped because the drone's link was silent (a send would block the others)."""
 
     @property
     def tracked_ratio(self) -> float:
@@ -152,7 +150,7 @@ class DroneForwardStats:
                 "pose_age_last_ms": self.pose_age_last_ms,
                 "pose_age_max_ms": self.pose_age_max_ms, "pose_age_p99_ms": self.pose_age_p99_ms,
                 "send_max_ms": self.send_max_ms, "skipped_untracked": self.skipped_untracked,
-                "skipped_stale": self.skipped_stale, "skipped_busy": self.skipped_busy,
+                "skipped_stale": self.skipped_stale, "skipped_silent": self.skipped_silent,
                 "send_errors": self.send_errors, "last_error": self.last_error}
 
 
@@ -176,7 +174,7 @@ class _Counters:
     repeated: int = 0
     skipped_untracked: int = 0
     skipped_stale: int = 0
-    skipped_busy: int = 0
+    skipped_silent: int = 0
     send_errors: int = 0
     last_error: str | None = None
     send_max_ns: int = 0
@@ -365,11 +363,11 @@ class PositionForwarder:
         try:
             if getattr(cf, "link", None) is None:  # cflib drops sends on a closed link silently
                 raise ConnectionError(f"the cflib link {getattr(cf, 'link_uri', '?')} is closed")
-            if not uplink_room(cf.link, UPLINK_WAIT_S):
+            if target.silent is not None and target.silent():
                 # a silent drone's radio queue stays full: a send would block every drone's
                 # positions for up to 2 s (cflib radiodriver); skip this one, counted
                 with self._stats_lock:
-                    self._counters[i].skipped_busy += 1
+                    self._counters[i].skipped_silent += 1
                 return
             if target.extpose:
                 qx, qy, qz, qw = (float(v) for v in mail.quaternions_xyzw[i])
@@ -466,7 +464,7 @@ class PositionForwarder:
             pose_age_max_ms=None if c.age_max_ns is None else c.age_max_ns / 1e6,
             pose_age_p99_ms=p99, send_max_ms=c.send_max_ns / 1e6,
             skipped_untracked=c.skipped_untracked, skipped_stale=c.skipped_stale,
-            send_errors=c.send_errors, last_error=c.last_error, skipped_busy=c.skipped_busy)
+            send_errors=c.send_errors, last_error=c.last_error, skipped_silent=c.skipped_silent)
 
     # -- the thread -----------------------------------------------------------------------------
 
@@ -520,15 +518,17 @@ class PositionForwarder:
 def forwarder_for_fleet(fleet: FleetConfig, crazyflies: Mapping[str, Any],
                         broadcasters: Mapping[int, PositionSender] | BroadcasterFactory | None,
                         clock: Clock, plan: RadioPlan | None = None, *,
-                        rate_hz: float | None = None,
-                        max_pose_age_s: float | None = None) -> PositionForwarder:
+                        rate_hz: float | None = None, max_pose_age_s: float | None = None,
+                        silent: Mapping[str, Callable[[], bool]] | None = None,
+                        ) -> PositionForwarder:
     """A forwarder for every drone of ``fleet``, at ``fleet.radio.extpos_rate_hz`` by default.
 
     Drones whose dongle the plan (``plan_radios(fleet)`` unless given) puts in broadcast mode
     are grouped by channel and data rate; each group gets its sender from ``broadcasters``
     (a factory, or a mapping by channel). Every other drone, udp:// ones included, is unicast
-    over ``crazyflies[name]`` (a connected cflib ``Crazyflie``). Raises :class:`ForwardingError`
-    naming the drone or channel when something is missing or packet ids would clash.
+    over ``crazyflies[name]`` (a connected cflib ``Crazyflie``), skipped while
+    ``silent[name]()`` says its link is silent. Raises :class:`ForwardingError` naming the drone
+    or channel when something is missing or packet ids would clash.
     """
     plan = plan if plan is not None else plan_radios(fleet)
     extpose = fleet.radio.extpose
@@ -544,7 +544,8 @@ def forwarder_for_fleet(fleet: FleetConfig, crazyflies: Mapping[str, Any],
         if drone.name not in crazyflies:
             raise ForwardingError(f"drone {drone.name} ({drone.uri}): no open cflib link to "
                                   "send its positions on (unicast)")
-        unicast.append(UnicastTarget(drone.name, crazyflies[drone.name], extpose))
+        unicast.append(UnicastTarget(drone.name, crazyflies[drone.name], extpose,
+                                     (silent or {}).get(drone.name)))
 
     _check_ids(fleet, groups)
     broadcast = [_broadcast_target(BroadcastGroup(channel, datarate, tuple(n for n, _ in m),

@@ -383,6 +383,13 @@ class RadioHubs:
     def drones(self) -> tuple[str, ...]:
         return tuple(self._hub_of)
 
+    def silence(self) -> dict[str, Callable[[], bool]]:
+        """Per connected drone, whether its link is silent now (``DroneLink.silent``)."""
+        def probe(link: DroneLink) -> Callable[[], bool]:
+            return lambda: link.silent
+
+        return {name: probe(hub.links[name]) for name, hub in self._hub_of.items()}
+
     # -- setpoints ------------------------------------------------------------------------------
 
     def send_setpoints(self, setpoints: Mapping[str, Setpoint], now_ns: int,

@@ -255,6 +255,29 @@ def test_untracked_and_stale_drones_get_nothing_and_are_counted(tmp_path: Path) 
     assert_no_violations(world)
 
 
+def test_a_silent_drone_gets_no_positions_and_the_other_goes_on(tmp_path: Path) -> None:
+    """While ``silent`` says a link is silent its positions are skipped and counted: a send
+    would wait in cflib's full radio queue and hold up every other drone's positions."""
+    fleet = make_fleet(tmp_path, udp_uris(2))
+    uris = sim_uris(2)
+    quiet = {"cf01": False}
+    with mock_radio(uris) as world, connected(uris, tmp_path / "cache") as links:
+        fw = forwarder_for_fleet(fleet, {"cf00": links[0].cf, "cf01": links[1].cf}, None,
+                                 world.clock, silent={"cf01": lambda: quiet["cf01"]})
+        tracker = Tracker.from_fleet(fleet.drones)
+        run_stepped(world, fw, tracker, 0.2)   # 10 cycles each
+        quiet["cf01"] = True
+        run_stepped(world, fw, tracker, 0.2)   # cf01 silent: skipped
+        quiet["cf01"] = False
+        run_stepped(world, fw, tracker, 0.2)   # back
+        a, b = (heard(world, uri) for uri in uris)
+        assert (len(a), len(b)) == (30, 20)
+        sa, sb = fw.stats().drones["cf00"], fw.stats().drones["cf01"]
+        assert (sa.forwarded, sa.skipped_silent) == (30, 0)
+        assert (sb.forwarded, sb.skipped_silent) == (20, 10)
+    assert_no_violations(world)
+
+
 def test_extpose_carries_the_orientation(tmp_path: Path) -> None:
     fleet = make_fleet(tmp_path, udp_uris(1), extpose=True)
     uris = sim_uris(1)
