@@ -39,6 +39,7 @@ from cfswarm.mocap.tracking import TrackedFrame, TrackStatus
 from cfswarm.radio.broadcast import Position, PositionRangeError, drone_id, pack_positions
 from cfswarm.radio.plan import RadioPlan, plan_radios
 from cfswarm.radio.uri import Datarate, RadioUri
+from cfswarm.station.radio_link import uplink_room
 
 __all__ = [
     "BroadcastGroup",
@@ -66,6 +67,10 @@ class PositionSender(Protocol):
     """What a packed-broadcast target needs (:class:`PositionBroadcaster` has it)."""
 
     def send(self, positions: Sequence[Position]) -> int: ...
+
+
+UPLINK_WAIT_S = 0.1
+"""Longest wait for room in a drone's cflib radio queue before its position is skipped."""
 
 
 @dataclass(frozen=True)
@@ -136,7 +141,8 @@ class DroneForwardStats:
     send_errors: int
     last_error: str | None
     skipped_silent: int = 0
-    """Cycles skipped because the drone's link was silent (a send would block the others)."""
+    """Cycles skipped because the drone's link was silent or its radio queue stayed full
+    (a send would block the other drones' positions)."""
 
     @property
     def tracked_ratio(self) -> float:
@@ -363,9 +369,12 @@ class PositionForwarder:
         try:
             if getattr(cf, "link", None) is None:  # cflib drops sends on a closed link silently
                 raise ConnectionError(f"the cflib link {getattr(cf, 'link_uri', '?')} is closed")
-            if target.silent is not None and target.silent():
-                # a silent drone's radio queue stays full: a send would block every drone's
-                # positions for up to 2 s (cflib radiodriver); skip this one, counted
+            # A silent drone's radio queue stays full: a send would block every drone's
+            # positions for up to 2 s (cflib radiodriver). Skip it, counted, while its link is
+            # silent, and before that is known (its first 0.25 s) once its queue has had no
+            # room for UPLINK_WAIT_S; a healthy link under load gets the wait, not a skip.
+            if (target.silent is not None and target.silent()) or not uplink_room(
+                    cf.link, UPLINK_WAIT_S):
                 with self._stats_lock:
                     self._counters[i].skipped_silent += 1
                 return
