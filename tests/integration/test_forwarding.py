@@ -12,6 +12,7 @@ a non-radio link is unicast, and the test hands the forwarder ``sim://`` Crazyfl
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -21,11 +22,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import cflib_waits
 import numpy as np
 import pytest
 import usb.core
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+from cflib_waits import TIMEOUT_S, call_within
 
 from cfswarm.clock import RealClock, SteppedClock
 from cfswarm.config import FleetConfig, parse_fleet
@@ -42,7 +45,6 @@ from cfswarm.station.forwarding import (
     forwarder_for_fleet,
 )
 
-TIMEOUT_S = 5.0
 MOCAP_S = 0.01
 """Mocap at 100 Hz of stepped time; the forwarder at the fleet's 50 Hz."""
 IDENTITY = (0.0, 0.0, 0.0, 1.0)
@@ -80,31 +82,8 @@ def radio_uri(channel: int, i: int) -> str:
     return f"radio://0/{channel}/2M/E7E7E7E7{i:02X}"
 
 
-def wait_until(predicate: Callable[[], bool], timeout_s: float = TIMEOUT_S,
-               what: str = "the condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.002)
-
-
-def call_within(fn: Callable[[], object], timeout_s: float = TIMEOUT_S) -> None:
-    """A blocking cflib call on a helper thread: fail, never hang."""
-    errors: list[BaseException] = []
-
-    def run() -> None:
-        try:
-            fn()
-        except BaseException as exc:
-            errors.append(exc)
-
-    worker = threading.Thread(target=run, name="call_within", daemon=True)
-    worker.start()
-    worker.join(timeout_s)
-    assert not worker.is_alive(), f"{fn} did not return within {timeout_s} s"
-    if errors:
-        raise errors[0]
+# Forwarding waits on whole cycles of several drones: the cflib-call bound, not a packet's.
+wait_until = functools.partial(cflib_waits.wait_until, timeout_s=TIMEOUT_S)
 
 
 def close_all(links: Sequence[SyncCrazyflie]) -> None:
