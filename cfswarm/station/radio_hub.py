@@ -180,6 +180,11 @@ class RadioHub:
                 sent_at = self._clock.now_ns()
             if not delivered:  # the link is silent, or cflib's radio queue stayed full
                 counts.skipped += 1
+                if fresh:  # still new: the next send of it is the hand-over (and its latency)
+                    with self._mail_lock:
+                        now_mail = self._mail.get(name)
+                        if now_mail is not None and now_mail[1] == at_ns and not now_mail[2]:
+                            self._mail[name] = (now_mail[0], at_ns, True, frame_ns)
                 continue
             counts.sent += 1
             counts.held += held

@@ -346,3 +346,39 @@ def test_the_forwarder_sends_positions_over_the_connected_links(
                 spares.close()
         finally:
             hubs.close()
+
+
+def test_a_skipped_hand_over_stays_new_until_it_is_sent(tmp_path: Path) -> None:
+    """A setpoint the link could not take (silent, or cflib's queue full) is counted skipped;
+    its next send is still the hand-over, with its frame's latency."""
+    fleet = make_fleet(tmp_path, ["udp://127.0.0.1:19851"])
+    uri = f"sim://hub-{uuid.uuid4().hex[:6]}"
+    drone = dataclasses.replace(fleet.drones[0], uri=uri)
+    with mock_radio([uri]) as world:
+        hub = RadioHub("sim", [drone], world.clock, cache_dir=tmp_path, connect_timeout_s=2.0,
+                       control_rate_hz=20.0)
+        try:
+            link = hub.links["cf00"]
+            assert link.connect(2.0).ok
+            real_send = link.send_setpoint
+            refusals = [False]  # the first send is refused, as a full cflib queue does
+
+            def send_once_refused(sp: tuple[float, float, float, float], mode: str) -> bool:
+                return refusals.pop() if refusals else real_send(sp, mode)  # type: ignore[arg-type]
+
+            link.send_setpoint = send_once_refused  # type: ignore[assignment]
+            frame_ns = world.clock.now_ns()
+            world.advance(0.01)
+            hub.hand({"cf00": (0.0, 0.0, 0.4, 0.0)}, world.clock.now_ns(), frame_ns)
+            assert hub.send_due(world.clock.now_ns()) == 0
+            first = hub.stats()["cf00"]
+            assert (first.sent, first.skipped, first.handover_last_ms) == (0, 1, None)
+            world.advance(0.05)
+            assert hub.send_due(world.clock.now_ns()) == 1
+            second = hub.stats()["cf00"]
+            assert (second.sent, second.skipped) == (1, 1)
+            assert second.handover_last_ms == pytest.approx(50.0)
+            assert hub.latency_samples_ns()["cf00"] == [60_000_000]
+        finally:
+            hub.close()
+    assert_no_violations(world)
