@@ -10,7 +10,6 @@ per-dongle "Shared Radio" thread lives as long as the process, by cflib's design
 from __future__ import annotations
 
 import json
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -37,23 +36,12 @@ OPS = ("cfswarm.commands.scan", "cfswarm.commands.status", "cfswarm.commands.reb
        "cfswarm.commands.param")
 
 
-def _other_threads() -> set[threading.Thread]:
-    return {t for t in threading.enumerate()
-            if t is not threading.main_thread() and t.name != "Shared Radio"}
-
-
 @pytest.fixture(autouse=True)
-def commands(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
-    """The ops commands registered, and nothing of ours or cflib's left running afterwards."""
+def commands(monkeypatch: pytest.MonkeyPatch, no_leftover_threads: None) -> None:
+    """The ops commands registered, and (conftest.py) nothing of ours or cflib's left running
+    afterwards."""
     missing = tuple(m for m in OPS if m not in cfswarm.cli.COMMAND_MODULES)
     monkeypatch.setattr(cfswarm.cli, "COMMAND_MODULES", cfswarm.cli.COMMAND_MODULES + missing)
-    before = _other_threads()
-    yield
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline and _other_threads() - before:
-        time.sleep(0.02)
-    left = _other_threads() - before
-    assert not left, f"threads left running: {sorted(t.name for t in left)}"
 
 
 @pytest.fixture(scope="module")
