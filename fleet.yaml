@@ -47,6 +47,8 @@ radio:
   connect_timeout_s: 10   # per drone: link, TOCs and parameters
   estop_watchdog: false   # true: a drone that hears nothing from the station for 1 s stops its
                           # motors in any phase (takeoff and landing too); they lock at the end
+  latency_ping_hz: 1      # echo pings per drone for the link latency shown live (0: none;
+                          # cflib alone would ping every link at 10 Hz)
 
 # Safety limits, watched during the whole flight. Crossing one lands the drone (or the swarm).
 safety:

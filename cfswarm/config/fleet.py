@@ -91,6 +91,9 @@ class RadioConfig:
     estop_watchdog: bool = False
     """Keep each drone's emergency-stop watchdog fed from arming on (it stops the motors 1 s
     after the station goes silent, in any phase; the drones lock when the station closes)."""
+    latency_ping_hz: float = 1.0
+    """Echo pings per second per drone for cflib's link latency (p95 of the newest 100); 0 = none.
+    The station sends them itself: cflib's own thread per link pings at 10 Hz."""
 
 
 @dataclass(frozen=True)

@@ -88,6 +88,7 @@ class RadioSection(Section):
     reconnect_attempts: Annotated[int, Field(ge=0, le=20)] = 3
     spare_dongles: tuple[Annotated[int, Field(ge=0)], ...] = ()
     estop_watchdog: bool = False
+    latency_ping_hz: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
 
 
 class GeofenceSection(Section):

@@ -6,9 +6,9 @@ Pure: fleet in, plan out. ``cfswarm check`` prints it; the pose bridge reads
 How packets are counted, per drone and per second: every uplink packet and every downlink packet
 counts as one radio transaction (conservative: it assumes no downlink packet rides on the ack of
 an uplink one). A drone costs its setpoints (the control rate), its position updates (unicast),
-its telemetry (one log packet per period) and cflib's latency ping (10 Hz: a request up and an echo
-down). Packed broadcast extpos carries 4 drones per packet, so a channel with n drones costs
-ceil(n / 4) × the extpos rate instead of n × the extpos rate.
+its telemetry (one log packet per period) and the latency ping (``radio.latency_ping_hz``: a
+request up and an echo down). Packed broadcast extpos carries 4 drones per packet, so a channel
+with n drones costs ceil(n / 4) × the extpos rate instead of n × the extpos rate.
 
 Budgets, from measurements on Crazyradio (``shared/reference/crazyflie.md`` §7.4): a USB
 control transfer costs about 2.5 ms and a bulk send + receive about 0.7 ms
@@ -31,8 +31,10 @@ from cfswarm.radio.uri import RadioUri
 if TYPE_CHECKING:
     from cfswarm.config import DroneConfig, FleetConfig
 
-PING_RATE_HZ = 10.0
-"""cflib's latency ping, ``_ping_thread(interval=0.1)`` (``cflib/crazyflie/link_statistics.py``)."""
+CFLIB_PING_RATE_HZ = 10.0
+"""cflib's own latency ping, ``_ping_thread(interval=0.1)``
+(``cflib/crazyflie/link_statistics.py``); the station stops it and pings at
+``radio.latency_ping_hz`` instead (``cfswarm status`` keeps cflib's)."""
 PING_PACKETS = 2
 """Each ping is one packet up (request) and one down (echo)."""
 ESTOP_WATCHDOG_RATE_HZ = 4.0
@@ -160,8 +162,9 @@ class RadioPlan:
 
 
 COUNTING = ("packets/s per dongle; uplink and downlink packets each count: setpoints at the "
-            "control rate + position updates + telemetry + cflib's 10 Hz latency ping (1 up, "
-            "1 down); packed broadcast extpos costs ceil(n/4) x rate per channel")
+            "control rate + position updates + telemetry + the latency ping at "
+            "radio.latency_ping_hz (1 up, 1 down); packed broadcast extpos costs ceil(n/4) x "
+            "rate per channel")
 
 
 def plan_radios(fleet: FleetConfig, extpos_mode: str | None = None) -> RadioPlan:
@@ -176,13 +179,15 @@ def plan_radios(fleet: FleetConfig, extpos_mode: str | None = None) -> RadioPlan
             others.append((drone.name, drone.uri))
     watchdog_hz = ESTOP_WATCHDOG_RATE_HZ if fleet.radio.estop_watchdog else 0.0
     dongles = tuple(_plan_dongle(dongle, members, fleet.radio.extpos_rate_hz,
-                                 fleet.radio.telemetry_rate_hz, mode, watchdog_hz)
+                                 fleet.radio.telemetry_rate_hz, mode, watchdog_hz,
+                                 fleet.radio.latency_ping_hz)
                     for dongle, members in groups.items())
     return RadioPlan(dongles=dongles, other_links=tuple(others))
 
 
 def _plan_dongle(dongle: str, members: list[tuple[DroneConfig, RadioUri]], extpos_hz: float,
-                 telemetry_hz: float, mode: str, watchdog_hz: float = 0.0) -> DonglePlan:
+                 telemetry_hz: float, mode: str, watchdog_hz: float = 0.0,
+                 ping_hz: float = CFLIB_PING_RATE_HZ) -> DonglePlan:
     links = [link for _, link in members]
     channels = _unique(link.channel for link in links)
     datarates = _unique(link.datarate for link in links)
@@ -193,7 +198,7 @@ def _plan_dongle(dongle: str, members: list[tuple[DroneConfig, RadioUri]], extpo
         extpos_unicast=n * extpos_hz,
         extpos_broadcast=sum(math.ceil(k / EXTPOS_PER_BROADCAST) for k in per_channel) * extpos_hz,
         telemetry=n * telemetry_hz,
-        ping=n * PING_RATE_HZ * PING_PACKETS,
+        ping=n * ping_hz * PING_PACKETS,
         watchdog=n * watchdog_hz,
     )
     ids_unique = all(

@@ -86,7 +86,8 @@ class RadioHub:
                  cache_dir: Path | str, connect_timeout_s: float = 10.0,
                  telemetry_rate_hz: float = 10.0, setpoint_mode: SetpointMode = "hover",
                  control_rate_hz: float | None = None, max_setpoint_age_s: float = 0.5,
-                 reconnect_attempts: int = 3, reconnect_interval_s: float = 1.0) -> None:
+                 reconnect_attempts: int = 3, reconnect_interval_s: float = 1.0,
+                 latency_ping_hz: float = 1.0) -> None:
         if setpoint_mode not in ("hover", "velocity"):
             raise ValueError(f"setpoint mode must be hover or velocity, not {setpoint_mode!r}")
         self.dongle = dongle
@@ -118,6 +119,10 @@ class RadioHub:
         self._next_keepalive_ns = 2**62
         self.keepalives = 0
         """Emergency-stop watchdog keep-alives sent (all drones of the hub)."""
+        self._ping_period_ns = round(1e9 / latency_ping_hz) if latency_ping_hz > 0 else 0
+        self._next_ping_ns: dict[str, int] = {}
+        self.pings = 0
+        """Latency echo pings sent (all drones of the hub)."""
         for link in self.links.values():
             link.cf.connection_lost.add_callback(lambda _uri, _msg: self._wake.set())
 
@@ -255,6 +260,8 @@ class RadioHub:
             if now >= self._next_keepalive_ns:
                 self._feed_watchdogs()
                 self._next_keepalive_ns = now + KEEPALIVE_PERIOD_NS
+            if self._ping_period_ns:
+                self._ping_due(now)
             if handed:
                 self._handed.clear()
             elif now < next_ns:
@@ -289,6 +296,26 @@ class RadioHub:
                 try:
                     link.cf.supervisor.send_emergency_stop_watchdog()
                     self.keepalives += 1
+                except Exception as exc:  # counted like a failed setpoint, never fatal
+                    counts = self._counts[name]
+                    counts.errors += 1
+                    counts.last_error = f"{type(exc).__name__}: {exc}"
+
+    def _ping_due(self, now_ns: int) -> None:
+        """The latency pings that are due; each link's are spread over the period by its
+        place in the hub, so a dongle never sends all its pings in one burst."""
+        if not self._next_ping_ns:
+            count = max(1, len(self.links))
+            self._next_ping_ns = {name: now_ns + self._ping_period_ns * k // count
+                                  for k, name in enumerate(self.links)}
+        for name, due_ns in self._next_ping_ns.items():
+            link = self.links.get(name)
+            if now_ns < due_ns or link is None:
+                continue
+            self._next_ping_ns[name] = max(due_ns + self._ping_period_ns, now_ns)
+            with self.io_lock:
+                try:
+                    self.pings += link.ping()
                 except Exception as exc:  # counted like a failed setpoint, never fatal
                     counts = self._counts[name]
                     counts.errors += 1
@@ -331,11 +358,15 @@ class RadioHubs:
                  cache_dir: Path | str, connect_timeout_s: float = 10.0,
                  telemetry_rate_hz: float | None = None, setpoint_mode: SetpointMode = "hover",
                  control_rate_hz: float | None = None, max_setpoint_age_s: float = 0.5,
-                 reconnect_attempts: int = 3, reconnect_interval_s: float = 1.0) -> None:
+                 reconnect_attempts: int = 3, reconnect_interval_s: float = 1.0,
+                 latency_ping_hz: float | None = None) -> None:
         drones = fleet.drones if isinstance(fleet, FleetConfig) else tuple(fleet)
         if telemetry_rate_hz is None:
             telemetry_rate_hz = (fleet.radio.telemetry_rate_hz if isinstance(fleet, FleetConfig)
                                  else 10.0)
+        if latency_ping_hz is None:
+            latency_ping_hz = (fleet.radio.latency_ping_hz if isinstance(fleet, FleetConfig)
+                               else 1.0)
         groups: dict[str, list[DroneConfig]] = {}
         for drone in drones:
             key = drone.radio.dongle if drone.radio is not None else NON_RADIO_HUB
@@ -348,7 +379,8 @@ class RadioHubs:
                                    setpoint_mode=setpoint_mode, control_rate_hz=control_rate_hz,
                                    max_setpoint_age_s=max_setpoint_age_s,
                                    reconnect_attempts=reconnect_attempts,
-                                   reconnect_interval_s=reconnect_interval_s)
+                                   reconnect_interval_s=reconnect_interval_s,
+                                   latency_ping_hz=latency_ping_hz)
                      for key, members in groups.items()}
         self._hub_of = {name: hub for hub in self.hubs.values() for name in hub.links}
         self._connected = False

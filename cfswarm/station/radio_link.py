@@ -197,6 +197,9 @@ class DroneLink:
         if failure is not None:
             self._shut()
             return ConnectOutcome(self.name, self.uri, False, failure, None, elapsed)
+        # cflib starts a 10 Hz echo-ping thread per link on every connection; the hub pings at
+        # ``radio.latency_ping_hz`` instead (a thread and 20 packets/s less per drone)
+        self.cf.link_statistics.latency.stop()
         self._heard_ns = time.monotonic_ns()
         with self._lock:
             self._open = True
@@ -238,6 +241,15 @@ class DroneLink:
                 self._closing = closing
 
     # -- commands -------------------------------------------------------------------------------
+
+    def ping(self) -> bool:
+        """One echo ping for cflib's link latency (``cf.link_statistics.latency_updated``).
+
+        Skipped (False) like a setpoint: when the link is :attr:`silent` or its uplink is full."""
+        if not self.connected or self._note_silence() or not uplink_room(self.cf.link, 0.0):
+            return False
+        self.cf.link_statistics.latency.ping()
+        return True
 
     def send_setpoint(self, setpoint: Setpoint, mode: SetpointMode) -> bool:
         """One low-level setpoint (see the module docstring for units and frames).

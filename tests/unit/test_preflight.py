@@ -104,9 +104,9 @@ def test_an_over_budget_radio_refuses_its_drones(fleet: FleetConfig) -> None:
     assert not plan.fits
     report = preflight(busy, plan, all_ready(busy))
     assert report.refused == tuple(d.name for d in busy.drones)
-    # 3 × (20 setpoints + 200 extpos + 10 telemetry + 20 ping) = 750 packets/s
+    # 3 × (20 setpoints + 200 extpos + 10 telemetry + 2 ping at 1 Hz) = 696 packets/s
     assert reasons(report, "cf04") == (
-        "Crazyradio 1 over budget: 750 of about 300 packets/s (unicast extpos)",)
+        "Crazyradio 1 over budget: 696 of about 300 packets/s (unicast extpos)",)
 
 
 def test_a_drone_not_connected_is_refused(fleet: FleetConfig, plan: RadioPlan) -> None:

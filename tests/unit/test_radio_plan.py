@@ -17,7 +17,8 @@ fileversion: 1
 arena: {{x_m: [-3.25, 3.25], y_m: [-2.0, 2.0]}}
 field: {{path: heat.npy}}
 mocap: {{type: mock}}
-radio: {{extpos_rate_hz: {extpos}, telemetry_rate_hz: {telemetry}, extpos_mode: {mode}}}
+radio: {{extpos_rate_hz: {extpos}, telemetry_rate_hz: {telemetry}, extpos_mode: {mode},
+        latency_ping_hz: {ping}}}
 defaults: {{controller: {{rate_hz: {rate}}}}}
 drones:
 """
@@ -30,8 +31,9 @@ def folder(tmp_path: Path) -> Path:
 
 
 def fleet(folder: Path, uris: list[str], *, extpos: float = 50, telemetry: float = 10,
-          mode: str = "auto", rate: float = 20, extra: str = "") -> FleetConfig:
-    text = HEAD.format(extpos=extpos, telemetry=telemetry, mode=mode, rate=rate)
+          mode: str = "auto", rate: float = 20, extra: str = "", ping: float = 10) -> FleetConfig:
+    """A fleet on ``uris``; the ping defaults to cflib's own 10 Hz, the other tests' arithmetic."""
+    text = HEAD.format(extpos=extpos, telemetry=telemetry, mode=mode, rate=rate, ping=ping)
     text += "".join(f"  - {{name: cf{i:02d}, uri: '{uri}'}}\n" for i, uri in enumerate(uris))
     return parse_fleet(text + extra, folder / "fleet.yaml")
 
@@ -147,3 +149,19 @@ def test_the_estop_watchdog_costs_four_packets_per_drone(folder: Path) -> None:
     with_watchdog = plan_radios(on).dongles[0]
     assert with_watchdog.traffic.watchdog == 12
     assert with_watchdog.unicast_pps == without.unicast_pps + 12
+
+
+def test_the_latency_ping_costs_two_packets_per_ping(folder: Path) -> None:
+    assert load_fleet_default_ping(folder) == 1.0
+    plans = {hz: plan_radios(fleet(folder, uris(0, 80, 3), extpos=20, ping=hz)).dongles[0]
+             for hz in (0.0, 1.0, 10.0)}
+    assert [p.traffic.ping for p in plans.values()] == [0.0, 6.0, 60.0]
+    assert plans[10.0].unicast_pps == plans[0.0].unicast_pps + 60
+
+
+def load_fleet_default_ping(folder: Path) -> float:
+    """``radio.latency_ping_hz`` of a fleet file that leaves it out."""
+    text = HEAD.replace("        latency_ping_hz: {ping}}}\n", "}}\n").format(
+        extpos=20, telemetry=10, mode="auto", rate=20)
+    text += "  - {name: cf00, uri: 'radio://0/80/2M/E7E7E7E701'}\n"
+    return parse_fleet(text, folder / "fleet.yaml").radio.latency_ping_hz
