@@ -28,6 +28,7 @@ from cfswarm.station.fault_plan import FaultPlan
 from cfswarm.station.flight_events import EventLog
 from cfswarm.station.flight_faults import FaultInjector
 from cfswarm.station.flight_sinks import FlightSink
+from cfswarm.station.heap_freeze import heap_frozen
 from cfswarm.station.radio_hub import RadioHubs
 from cfswarm.station.safety import (
     AIRBORNE,
@@ -122,7 +123,8 @@ class FlightLoop:
                                "nothing takes off", level="warning")
                 return
             self._takeoff()
-            self._mission()
+            with heap_frozen():
+                self._mission()
         finally:
             self._land_all()
             self.log.phase("disarm", "disarming")

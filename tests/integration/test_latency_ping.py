@@ -12,6 +12,7 @@ import dataclasses
 import itertools
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,7 @@ from cflib.crtp.crtpstack import CRTPPort
 from test_radio_hub import make_fleet, radio_uri, wait_until
 
 from cfswarm.clock import RealClock, SteppedClock
+from cfswarm.config import FleetConfig
 from cfswarm.mock import mock_radio
 from cfswarm.station.radio_hub import RadioHub, RadioHubs
 
@@ -27,7 +29,7 @@ pytestmark = pytest.mark.usefixtures("no_leftover_threads", "cflib_drivers")
 ECHO_CHANNEL = 0
 
 
-def _fleet(folder: Path, ping_hz: float, drones: int = 3):  # type: ignore[no-untyped-def]
+def _fleet(folder: Path, ping_hz: float, drones: int = 3) -> FleetConfig:
     fleet = make_fleet(folder, [radio_uri(0, i + 1) for i in range(drones)])
     return dataclasses.replace(fleet, radio=dataclasses.replace(fleet.radio,
                                                                 latency_ping_hz=ping_hz))
@@ -96,8 +98,14 @@ def test_pings_are_spread_over_the_period_on_a_stepped_clock(tmp_path: Path) -> 
     clock = SteppedClock()
     hub = RadioHub("0", fleet.drones, clock, cache_dir=tmp_path, latency_ping_hz=1.0)
     pinged: list[tuple[str, float]] = []
+    def recorder(name: str) -> Callable[[], bool]:
+        def ping() -> bool:
+            pinged.append((name, clock.now_ns() / 1e9))
+            return True
+        return ping
+
     for name, link in hub.links.items():
-        link.ping = lambda name=name: pinged.append((name, clock.now_ns() / 1e9)) is None
+        link.ping = recorder(name)  # type: ignore[method-assign]
     for _ in range(60):  # 3 s in the sender's 50 ms wake-ups
         hub._ping_due(clock.now_ns())
         clock.advance_s(0.05)

@@ -1,0 +1,27 @@
+"""Keep the garbage collector's full collections out of the mission.
+
+A full (generation 2) collection walks every tracked object of the process: with 50 drones'
+cflib links, caches and buffers that is about 50 ms, during which no thread of the station runs.
+After connecting, the station's long-lived objects exist; :func:`heap_frozen` collects once
+(between takeoff and the first control step, while the high-level commander holds the drones)
+and moves the survivors to the permanent generation (``gc.freeze``), so the mission's
+collections only walk what the mission itself allocates. The objects are unfrozen at the end,
+so a long-lived process (a test run, a campaign) is not left with an ever-growing frozen heap.
+"""
+
+from __future__ import annotations
+
+import gc
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+
+@contextmanager
+def heap_frozen() -> Iterator[int]:
+    """Collect, then freeze the heap until the block ends; yields the objects frozen."""
+    gc.collect()
+    gc.freeze()
+    try:
+        yield gc.get_freeze_count()
+    finally:
+        gc.unfreeze()
