@@ -13,7 +13,7 @@ radio hubs and the recorder. Figures, over the mission only:
 
 - **latency**: per setpoint, from the arrival of the mocap frame its view was built from to the
   return of cflib's ``send_hover_setpoint`` for that drone (the hub's own stamps); p50 and p99
-  over every drone's setpoints;
+  over every drone's setpoints, and the share of them over 5 ms (``>5 ms``);
 - **setpoint Hz / position Hz**: what each emulated firmware decoded per second (hover setpoints;
   extpos, unicast or packed broadcast), the median over the drones and the lowest drone;
 - **CPU**: the station's process time plus its controller processes' (``/proc``), per second of
@@ -26,8 +26,10 @@ over QTM RT at 100 Hz (``tools/qtm_server.py``); the station runs as in the lab,
 ``--mock`` (a udp:// fleet, mocap ``qualisys`` on 127.0.0.1), so the latency is the station's
 own: QTM packet arrival → cflib's send. Its CPU is printed apart (``drones cores``).
 
-The goal (issue ``cfswarm fly``): p99 < 5 ms at 50 drones on this 2-core machine. Exit status 1
-if a flight did not end with every drone landed.
+The goal (issue ``cfswarm fly``): p99 < 5 ms at 50 drones on this 2-core machine. First, the
+run measures the machine's own floor (``bench_floor.py``, ``--floor-s`` seconds): a fixed 1 ms
+step at 20 Hz with nothing else running, the baseline the station's figures compare with. Exit
+status 1 if a flight did not end with every drone landed.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_controllers import children_cpu_s
+from bench_floor import GOAL_MS
+from bench_floor import measure as measure_floor
 
 from cfswarm.config import load_fleet
 from cfswarm.errors import CfswarmError
@@ -265,8 +269,13 @@ def figures(flight: Flight, rates: list[tuple[float, float]],
     sp_hz = [r[0] for r in rates]
     pos_hz = [r[1] for r in rates]
     landed = all(p == "landed" for p in outcome.phases.values())
+    if not landed:  # say why, below the table's row
+        for _, kind, _drone, message in outcome.events:
+            if kind.startswith(("safety.", "drone.", "link.", "controller.")):
+                print(f"    {kind}: {message}", file=sys.stderr)
     p50, p99 = (np.percentile(latency, [50, 99]) / 1e6) if len(latency) else (np.nan,) * 2
-    return {"p50": float(p50), "p99": float(p99), "samples": float(len(latency)),
+    over = float(np.mean(latency > GOAL_MS * 1e6)) if len(latency) else np.nan
+    return {"p50": float(p50), "p99": float(p99), "over": over, "samples": float(len(latency)),
             "sp_med": float(np.median(sp_hz)), "sp_min": float(np.min(sp_hz)),
             "pos_med": float(np.median(pos_hz)), "pos_min": float(np.min(pos_hz)),
             "cores": cpu.cores(), "drone_cores": cpu.cores(2), "landed": float(landed),
@@ -284,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--per-dongle", type=int, default=4, help="drones per Crazyradio")
     parser.add_argument("--no-cpu-hold", action="store_true",
                         help="station.hold_cpu_awake: false (the baseline of the PM QoS hold)")
+    parser.add_argument("--floor-s", type=float, default=20.0,
+                        help="seconds of the machine's floor (bench_floor.py) first; 0 skips it")
     parser.add_argument("--serve", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.serve is not None:
@@ -293,7 +304,11 @@ def main(argv: list[str] | None = None) -> int:
           f"control {CONTROL_HZ:g} Hz, {args.per_dongle} drones per Crazyradio; "
           f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}, python "
           f"{sys.version.split()[0]}")
+    if args.floor_s > 0:  # the machine's own floor, measured in this run: the baseline
+        print(measure_floor(args.floor_s, 1.0, CONTROL_HZ, not args.no_cpu_hold).row(),
+              flush=True)
     print(f"{'drones':>6} {'in':>7} {'processes':>10} {'hold':>4} {'p50 ms':>7} {'p99 ms':>7} "
+          f"{'>5 ms':>6} "
           f"{'setpoints':>9} {'sp Hz med/min':>13} {'pos Hz med/min':>14} {'cores':>6} "
           f"{'drones cores':>12}")
     failed = False
@@ -312,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
                 failed |= not r["landed"]
                 print(f"{drones:6d} {where:>7} {processes:>10} "
                       f"{'yes' if r['hold'] else 'no':>4} {r['p50']:7.2f} {r['p99']:7.2f} "
+                      f"{100 * r['over']:5.1f}% "
                       f"{int(r['samples']):9d} {r['sp_med']:6.1f}/{r['sp_min']:<6.1f} "
                       f"{r['pos_med']:7.1f}/{r['pos_min']:<6.1f} {r['cores']:6.2f} "
                       f"{r['drone_cores']:12.2f}" + ("" if r["landed"] else "  NOT ALL LANDED"),
