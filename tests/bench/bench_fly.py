@@ -271,7 +271,7 @@ def figures(flight: Flight, rates: list[tuple[float, float]],
     landed = all(p == "landed" for p in outcome.phases.values())
     if not landed:  # say why, below the table's row
         for _, kind, _drone, message in outcome.events:
-            if kind.startswith(("safety.", "drone.", "link.", "controller.")):
+            if kind.startswith(("safety.", "drone.", "link.")) and kind != "drone.landed":
                 print(f"    {kind}: {message}", file=sys.stderr)
     p50, p99 = (np.percentile(latency, [50, 99]) / 1e6) if len(latency) else (np.nan,) * 2
     over = float(np.mean(latency > GOAL_MS * 1e6)) if len(latency) else np.nan

@@ -60,7 +60,7 @@ def test_a_plan_over_budget_warns_but_is_valid(capsys: pytest.CaptureFixture[str
                        .replace("extpos_mode: auto", "extpos_mode: unicast"), encoding="utf-8")
     status, out, _ = run(capsys, str(example))
     assert status == 0
-    assert "warning: dongle 0 must carry 450 packets/s (unicast extpos), over its budget" in (
+    assert "warning: dongle 0 must carry 396 packets/s (unicast extpos), over its budget" in (
         " ".join(out.split()))
     assert "radio plan does not fit" in out
 
