@@ -147,6 +147,46 @@ def pairs_in_conflict(positions_m: FloatArray, velocities_m_s: FloatArray,
     return conflict
 
 
+Pairs = tuple[NDArray[np.intp], NDArray[np.intp]]
+"""Index arrays (i, j), i < j: the pairs a test looks at."""
+
+
+def pairs_within_reach(positions_m: FloatArray, velocities_m_s: FloatArray,
+                       min_separation_m: float, horizon_s: float) -> Pairs:
+    """The pairs that could be in conflict while no drone speeds up: closer than the minimum
+    plus the distance both cover in the horizon at the fastest drone's speed.
+
+    Every other pair's closest approach within the horizon is at least
+    |r| − |w|·horizon ≥ the minimum, since |w| ≤ 2 × the fastest speed; the separation limit
+    only ever removes velocity components (or stops drones), so the set holds for all its passes.
+    """
+    p = _as_rows(positions_m, "positions_m")
+    v = _as_rows(velocities_m_s, "velocities_m_s")
+    speeds = np.hypot(v[:, 0], v[:, 1])
+    fastest = float(np.max(speeds[np.isfinite(speeds)], initial=0.0))
+    reach = min_separation_m + 2.0 * fastest * horizon_s + 1e-9
+    d = p[None, :, :] - p[:, None, :]
+    ii, jj = np.nonzero(np.triu(np.sum(d * d, axis=-1) < reach * reach, k=1))
+    return ii, jj
+
+
+def _conflicts_among(p: FloatArray, v: FloatArray, pairs: Pairs, min_separation_m: float,
+                     horizon_s: float) -> set[tuple[int, int]]:
+    """Of ``pairs``, those :func:`pairs_in_conflict` marks (the same test, pair by pair)."""
+    ii, jj = pairs
+    if len(ii) == 0:
+        return set()
+    r = p[jj] - p[ii]
+    w = v[jj] - v[ii]
+    ww = np.sum(w * w, axis=-1)
+    rw = np.sum(r * w, axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(ww > 0.0, np.clip(-rw / np.where(ww > 0.0, ww, 1.0), 0.0, horizon_s), 0.0)
+    closest = np.linalg.norm(r + w * t[:, None], axis=-1)
+    hit = closest < min_separation_m
+    return {(int(i), int(j)) for i, j in zip(ii[hit], jj[hit], strict=True)}
+
+
 def _towards(p: FloatArray, v: FloatArray, i: int, j: int) -> tuple[FloatArray, float, float]:
     """Unit vector i → j and the speeds of i towards j and of j towards i."""
     r = p[j] - p[i]
@@ -176,9 +216,11 @@ def limit_for_separation(positions_m: FloatArray, velocities_m_s: FloatArray, *,
     n = len(p)
     can_move = np.ones(n, dtype=bool) if movable is None else np.asarray(movable, dtype=bool)
     before = v.copy()
+    # the O(n²) distance test once; each pass then tests only the pairs within reach
+    reach = pairs_within_reach(p, v, min_separation_m, horizon_s)
     active: set[tuple[int, int]] = set()
     for _ in range(_PASSES):
-        active |= _conflicts(p, v, min_separation_m, horizon_s)
+        active |= _conflicts_among(p, v, reach, min_separation_m, horizon_s)
         for i, j in sorted(active):
             u, vi, vj = _towards(p, v, i, j)
             for k, speed, sign in ((i, vi, 1.0), (j, vj, -1.0)):
@@ -188,23 +230,17 @@ def limit_for_separation(positions_m: FloatArray, velocities_m_s: FloatArray, *,
             v, _ = limit_to_geofence(p, v, fence, brake_m_s2=brake_m_s2, margin_m=margin_m)
             v[~can_move] = before[~can_move]
         if not _violators(p, v, active, can_move) and not (
-                _conflicts(p, v, min_separation_m, horizon_s) - active):
+                _conflicts_among(p, v, reach, min_separation_m, horizon_s) - active):
             break
     # Whatever is still in conflict stops; stopping can put a neighbour on a new course.
     for _ in range(n + 1):
-        active |= _conflicts(p, v, min_separation_m, horizon_s)
+        active |= _conflicts_among(p, v, reach, min_separation_m, horizon_s)
         stop = _violators(p, v, active, can_move)
         if not stop:
             break
         v[sorted(stop)] = 0.0
     changed = np.any(np.abs(v - before) > _EPS_M_S, axis=1)
     return v, changed, tuple(sorted(active))
-
-
-def _conflicts(p: FloatArray, v: FloatArray, min_separation_m: float, horizon_s: float
-               ) -> set[tuple[int, int]]:
-    ii, jj = np.nonzero(pairs_in_conflict(p, v, min_separation_m, horizon_s))
-    return {(int(i), int(j)) for i, j in zip(ii, jj, strict=True)}
 
 
 def _violators(p: FloatArray, v: FloatArray, active: set[tuple[int, int]],
