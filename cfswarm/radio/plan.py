@@ -31,10 +31,8 @@ from cfswarm.radio.uri import RadioUri
 if TYPE_CHECKING:
     from cfswarm.config import DroneConfig, FleetConfig
 
-CFLIB_PING_RATE_HZ = 10.0
-"""cflib's own latency ping, ``_ping_thread(interval=0.1)``
-(``cflib/crazyflie/link_statistics.py``); the station stops it and pings at
-``radio.latency_ping_hz`` instead (``cfswarm status`` keeps cflib's)."""
+# The station stops cflib's own 10 Hz ping (``_ping_thread(interval=0.1)``,
+# ``cflib/crazyflie/link_statistics.py``) and pings at ``radio.latency_ping_hz`` instead.
 PING_PACKETS = 2
 """Each ping is one packet up (request) and one down (echo)."""
 ESTOP_WATCHDOG_RATE_HZ = 4.0
@@ -186,8 +184,8 @@ def plan_radios(fleet: FleetConfig, extpos_mode: str | None = None) -> RadioPlan
 
 
 def _plan_dongle(dongle: str, members: list[tuple[DroneConfig, RadioUri]], extpos_hz: float,
-                 telemetry_hz: float, mode: str, watchdog_hz: float = 0.0,
-                 ping_hz: float = CFLIB_PING_RATE_HZ) -> DonglePlan:
+                 telemetry_hz: float, mode: str, watchdog_hz: float, ping_hz: float
+                 ) -> DonglePlan:
     links = [link for _, link in members]
     channels = _unique(link.channel for link in links)
     datarates = _unique(link.datarate for link in links)
