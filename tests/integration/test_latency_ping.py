@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 from cflib.crtp.crtpstack import CRTPPort
-from test_radio_hub import make_fleet, radio_uri, wait_until
+from cflib_waits import wait_until
+from test_radio_hub import TIMEOUT_S, make_fleet, radio_uri
 
 from cfswarm.clock import RealClock, SteppedClock
 from cfswarm.config import FleetConfig
@@ -60,14 +61,15 @@ def test_hub_pings_at_the_configured_rate_instead_of_cflibs_ten_hz(tmp_path: Pat
             assert _cflib_ping_threads() == []
             echoes = _count_echoes(hubs)
             start = time.monotonic()
-            wait_until(lambda: all(len(t) >= 6 for t in echoes.values()), timeout_s=8.0,
+            wait_until(lambda: all(len(t) >= 6 for t in echoes.values()), timeout_s=TIMEOUT_S,
                        what="6 echoes from every drone")
             window_s = time.monotonic() - start
             for name, times in echoes.items():
                 rate_hz = len(times) / window_s
                 assert 1.2 < rate_hz < 3.0, (name, rate_hz)  # cflib's own would be 10 Hz
             wait_until(lambda: all(t.latency_ms is not None
-                                   for t in hubs.telemetry().values()), what="latencies")
+                                   for t in hubs.telemetry().values()),
+                       timeout_s=TIMEOUT_S, what="latencies")
             assert sum(h.pings for h in hubs.hubs.values()) >= 18
         finally:
             hubs.close()
@@ -86,7 +88,8 @@ def test_latency_ping_off_sends_no_echo(tmp_path: Path) -> None:
             # long enough for cflib's own ping to have sent 10
             start = time.monotonic()
             wait_until(lambda: all(t.battery_v is not None for t in hubs.telemetry().values())
-                       and time.monotonic() - start > 1.0, what="a second of telemetry")
+                       and time.monotonic() - start > 1.0, timeout_s=TIMEOUT_S,
+                       what="a second of telemetry")
             assert {n: echoes[n] for n in names} == {n: [] for n in names}
             assert _cflib_ping_threads() == []
         finally:

@@ -15,6 +15,7 @@ import uuid
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+import cflib_waits
 import numpy as np
 import pytest
 
@@ -56,11 +57,8 @@ def radio_uri(dongle: int, i: int) -> str:
 
 def wait_until(predicate: Callable[[], bool], timeout_s: float = TIMEOUT_S,
                what: str = "the condition") -> None:
-    deadline = time.monotonic() + timeout_s
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
-        time.sleep(0.01)
+    """:func:`cflib_waits.wait_until` with this file's longer bound (whole hubs, several links)."""
+    cflib_waits.wait_until(predicate, timeout_s, what)
 
 
 def named(world: MockRadio, uri: str, name: str) -> int:
